@@ -1,10 +1,10 @@
 """One panel per device: state, counters and what the device sees.
 
 * :class:`LinePanel` — a line-CCD board: the newest raw line (or the board's peaks
-  in peak mode) and the sub-pixel peak (``core.peaks.find_peaks``, the far
+  in peak mode) and the sub-pixel peak (``core.far.peaks.find_peaks``, the far
   pipeline's estimator).
 * :class:`CameraPanel` — the area camera: the newest image with the detected LED
-  blobs (``core.blobs.detect_frame``, the near pipeline's detector).
+  blobs (``core.near.blobs.detect_frame``, the near pipeline's detector).
 * :class:`TiltPanel` — the tilt sensor: pitch and roll read-out, a zero button.
 
 Frames arrive through the bridge with the ``latest`` policy (kinds ``line``,
@@ -148,7 +148,7 @@ class LinePanel(DevicePanel):
     def draw(self, f) -> None:
         strobe = f.meta.get("strobe")
         if f.kind == "line":
-            from core.peaks import find_peaks
+            from core.far.peaks import find_peaks
             y = np.asarray(f.data)
             self.curve.setData(np.arange(len(y), dtype=float), y.astype(float),
                                skipFiniteCheck=True)
@@ -195,7 +195,7 @@ class CameraPanel(DevicePanel):
             self.take(frame)
 
     def draw(self, f) -> None:
-        from core.blobs import detect_frame
+        from core.near.blobs import detect_frame
         img = np.asarray(f.data)
         self.image.setImage(img, autoLevels=False, levels=(0, 255))
         b = detect_frame(img)

@@ -1,11 +1,11 @@
 """Total-station import page: read a CSV or Leica GSI-8/16 file and show what was read.
 
-Uses :func:`core.survey.read_points` (the reader of ``posemeter points`` and
+Uses :func:`core.far.survey.read_points` (the reader of ``posemeter points`` and
 ``posemeter calibrate linecams``): the table lists every point read (id, X, Y, Z in
 mm, source line); the summary says the format, how many points were read and how
 many blocks were skipped (angle/distance-only GSI blocks, which carry no
 coordinates), and any notes of the reader.  "Save as CSV" writes ``id,X,Y,Z`` with
-:func:`core.fileio.write_table` (atomic), the input of the line-camera calibration.
+:func:`core.io.fileio.write_table` (atomic), the input of the line-camera calibration.
 """
 
 from __future__ import annotations
@@ -65,8 +65,8 @@ class SurveyPage(QWidget):
 
     def load(self, path: str, fmt: str | None = None) -> bool:
         """Read ``path``; False (and the reader's message shown) when it is not usable."""
-        from core.errors import InputError
-        from core.survey import read_points
+        from core.far.survey import read_points
+        from core.io.errors import InputError
         fmt = fmt or (None if self.fmt.currentText() == "auto" else self.fmt.currentText())
         try:
             pts = read_points(path, fmt)
@@ -100,7 +100,7 @@ class SurveyPage(QWidget):
             self.save(path)
 
     def save(self, path: str) -> None:
-        from core.fileio import write_table
+        from core.io.fileio import write_table
         p = self.points
         write_table(path, {"id": p.ids, "X": p.xyz[:, 0], "Y": p.xyz[:, 1], "Z": p.xyz[:, 2]})
         self.summary.setText(self.summary.text() + f"<br>saved {path}")

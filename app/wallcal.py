@@ -3,7 +3,7 @@
 Steps (one page, numbered boxes, left to right as an operator works):
 
 1. **Image** — open a camera image (PNG/TIFF/…, read as grey) or render a simulated
-   wall (``core.sim_beams``: the nine feature marks as bright dots on a dark wall,
+   wall (``core.system_a.sim``: the nine feature marks as bright dots on a dark wall,
    the marks of a plumb line and a string dimmer) to have something to click.
 2. **Feature points** — the table holds ``id, X, Y, lines`` (surveyed, mm; typed or
    imported from a CSV ``id,X,Y[,lines]``) and ``u, v`` (px).  A left click on the
@@ -15,11 +15,11 @@ Steps (one page, numbered boxes, left to right as an operator works):
    tape-measured X, Y come from the simulation).
 4. **Check points** (optional) — ``id,u,v,X,Y`` not used in calibration; they select the
    mapping model and fill the check columns (a simulated wall brings its 95).
-5. **Calibrate** — :func:`core.planecal.calibrate_plane` on a worker thread (the GUI
+5. **Calibrate** — :func:`core.system_a.planecal.calibrate_plane` on a worker thread (the GUI
    stays live; a busy bar shows it runs); then the per-point residual table (observed −
    model, px) of a chosen model, and the per-model table (features RMS px, check max and
    RMS mm, the model used), as pyFAI's calibration GUI shows its residuals.
-6. **Save** — ``CAMERA.json`` through :func:`core.fileio.write_json` (the record of
+6. **Save** — ``CAMERA.json`` through :func:`core.io.fileio.write_json` (the record of
    ``posemeter calibrate plane`` plus the wizard's inputs).
 
 Pixel convention (SYSTEM.md): the image item is shifted by half a pixel so that view
@@ -110,7 +110,7 @@ def _set_row(t: QTableWidget, r: int, values) -> None:
 
 class WallCalibrationWizard(QWidget):
     """The nine-point calibration wizard; ``calibrated`` is emitted when a run ends
-    (``result`` then holds the :class:`core.planecal.PlaneCalibration`, or ``error``)."""
+    (``result`` then holds the :class:`core.system_a.planecal.PlaneCalibration`, or ``error``)."""
 
     calibrated = Signal()
 
@@ -316,7 +316,7 @@ class WallCalibrationWizard(QWidget):
     def load_simulated(self, index: int = 0, seed: int = 0) -> None:
         """Render wall ``index`` of the System A simulator and fill its survey table
         (ids, X, Y, lines; no pixels: those are the operator's clicks) and check points."""
-        from core.sim_beams import simulate_beams
+        from core.system_a.sim import simulate_beams
         sim = simulate_beams(seed)
         w = sim.walls[index]
         self.sim_wall = w
@@ -348,8 +348,8 @@ class WallCalibrationWizard(QWidget):
     def import_survey(self, path: str) -> str | None:
         """Fill the table from ``id,X,Y[,lines][,u,v]``; returns the reader's message on
         bad input (also shown in a dialog when the wizard is visible)."""
-        from core.errors import InputError
-        from core.fileio import read_table
+        from core.io.errors import InputError
+        from core.io.fileio import read_table
         try:
             t = read_table(path, ["id", "X", "Y"], numeric=["X", "Y"],
                            optional=["lines", "u", "v"])
@@ -478,7 +478,7 @@ class WallCalibrationWizard(QWidget):
 
     def import_collinear(self, path: str) -> None:
         from core.cli.system_a import read_collinear
-        from core.errors import InputError
+        from core.io.errors import InputError
         try:
             sets = read_collinear(path)
         except InputError as exc:
@@ -499,7 +499,7 @@ class WallCalibrationWizard(QWidget):
     def import_check(self, path: str) -> str | None:
         """Check points ``id,u,v,X,Y``; returns the reader's message on bad input."""
         from core.cli.system_a import read_check
-        from core.errors import InputError
+        from core.io.errors import InputError
         try:
             self.check = read_check(path)
         except InputError as exc:
@@ -512,8 +512,8 @@ class WallCalibrationWizard(QWidget):
     # ------------------------------------------------------------------ step 5: calibrate
     def calibration_inputs(self) -> dict:
         """Everything the calibration needs, copied out of the widgets (GUI thread)."""
-        from core.crossratio import CollinearSet
-        from core.planecal import Features
+        from core.system_a.crossratio import CollinearSet
+        from core.system_a.planecal import Features
         if self.img is None:
             raise ValueError("load an image first (step 1)")
         rows = self.feature_rows()
@@ -541,7 +541,7 @@ class WallCalibrationWizard(QWidget):
         except ValueError as exc:
             self.summary.setText(str(exc))
             return False
-        from core.planecal import calibrate_plane
+        from core.system_a.planecal import calibrate_plane
         self.inputs = inp
         self.busy = True
         self.b_cal.setEnabled(False)
@@ -622,7 +622,7 @@ class WallCalibrationWizard(QWidget):
 
     def save(self, path: str) -> str:
         """Write CAMERA.json (atomic): the calibration record plus the wizard's inputs."""
-        from core.fileio import write_json
+        from core.io.fileio import write_json
         if self.result is None:
             raise ValueError("nothing to save: calibrate first")
         inp = self.inputs

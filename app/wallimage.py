@@ -1,7 +1,7 @@
 """Wall images for the nine-point wizard: a simulated camera view and click refinement.
 
 :func:`simulated_wall_image` renders what a wall camera of the System A simulator
-(``core.sim_beams``) would show of the marked feature points: bright Gaussian dots
+(``core.system_a.sim``) would show of the marked feature points: bright Gaussian dots
 on a dark, slightly noisy wall, at the true (distorted) pixel positions, plus the
 smaller marks of the extra straight lines (plumb line, string) for collinear sets.
 
@@ -37,7 +37,7 @@ def render_dots(size, uv, sigma_px: float = 2.0, peak: float = 220.0, background
 
 
 def simulated_wall_image(wall, sigma_px: float = 2.0, seed: int = 0) -> np.ndarray:
-    """The camera view of ``wall`` (a :class:`core.sim_beams.WallData`): its nine
+    """The camera view of ``wall`` (a :class:`core.system_a.sim.WallData`): its nine
     features (bright) and the points of its extra lines (dimmer)."""
     cam = wall.camera
     uv = [cam.project(wall.feature_xy_true)]

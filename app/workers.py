@@ -27,7 +27,7 @@ class _Job(QRunnable):
         try:
             self.bridge.post(self.kind, ("ok", self.fn()))
         except Exception as exc:
-            from core.errors import InputError
+            from core.io.errors import InputError
             msg = str(exc) if isinstance(exc, InputError) else \
                 f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=4)}"
             self.bridge.post(self.kind, ("error", msg))

@@ -17,10 +17,10 @@ import time
 import numpy as np
 from scipy.optimize import curve_fit, least_squares
 
-from core.linecal import REFINEMENTS, calibrate_rig
-from core.linecam import locate
-from core.peaks import ESTIMATORS, find_peaks, simulate_lines
-from core.sim_far import FarConfig, make_rig, sample_points, simulate_far
+from core.far.linecal import REFINEMENTS, calibrate_rig
+from core.far.linecam import locate
+from core.far.peaks import ESTIMATORS, find_peaks, simulate_lines
+from core.far.sim import FarConfig, make_rig, sample_points, simulate_far
 from core.stats import position_stats
 
 

@@ -1,7 +1,7 @@
 """Near segment benchmarks (``python benchmarks/run.py near``) and the figures and
 tables of ``docs/near_segment.md`` (``python benchmarks/bench_near.py --docs``).
 
-* ``pose`` on 10⁵ frames: :func:`core.pnp.solve_planar_pose` (linear start, both
+* ``pose`` on 10⁵ frames: :func:`core.near.pnp.solve_planar_pose` (linear start, both
   candidates refined by LM, covariance) against a Python loop over
   ``cv2.solvePnP(SOLVEPNP_IPPE)`` + ``cv2.solvePnPRefineLM`` on the same observations;
   and the whole ``posemeter pose`` command (CSV in, CSV out) on the same frames.
@@ -23,10 +23,10 @@ if str(ROOT) not in sys.path:
 
 import cv2  # noqa: E402
 
-from core.camera import project  # noqa: E402
-from core.pnp import ring_target, solve_planar_pose  # noqa: E402
-from core.rotation import angle_between, euler_to_matrix, matrix_to_euler  # noqa: E402
-from core.sim_near import near_camera, simulate_near  # noqa: E402
+from core.geometry.camera import project  # noqa: E402
+from core.geometry.rotation import angle_between, euler_to_matrix, matrix_to_euler  # noqa: E402
+from core.near.pnp import ring_target, solve_planar_pose  # noqa: E402
+from core.near.sim import near_camera, simulate_near  # noqa: E402
 
 
 def random_frames(n, seed=0, sigma=0.03):
@@ -72,7 +72,7 @@ def bench_pose(n=100_000):
     t_cv, (Rc, tc) = _best(lambda: opencv_loop(cam, tg, uv))
     # the command end to end: CSV in, pose, CSV out
     from core.cli.main import main
-    from core.fileio import write_table
+    from core.io.fileio import write_table
     with tempfile.TemporaryDirectory() as d:
         d = Path(d)
         import json
@@ -95,7 +95,7 @@ def bench_pose(n=100_000):
 
 
 def bench_blobs(n=200):
-    from core.blobs import detect_blobs
+    from core.near.blobs import detect_blobs
     sim = simulate_near(1, frames_per_distance=max(n // 2, 1), n_images=n)
     imgs = np.ascontiguousarray(sim.images)
     detect_blobs(imgs[:5])  # warm up
@@ -119,7 +119,7 @@ one thread), best of one run each:
 
 | what | time | per frame | ratio |
 | --- | ---: | ---: | ---: |
-| `core.pnp.solve_planar_pose` (linear start, both candidates LM-refined, covariance) | {p['t_pm']:.2f} s | {1e6 * p['t_pm'] / p['n']:.1f} µs | {p['t_cv'] / p['t_pm']:.2f}× faster |
+| `core.near.pnp.solve_planar_pose` (linear start, both candidates LM-refined, covariance) | {p['t_pm']:.2f} s | {1e6 * p['t_pm'] / p['n']:.1f} µs | {p['t_cv'] / p['t_pm']:.2f}× faster |
 | Python loop `cv2.solvePnP(SOLVEPNP_IPPE)` + `cv2.solvePnPRefineLM` | {p['t_cv']:.2f} s | {1e6 * p['t_cv'] / p['n']:.1f} µs | 1 |
 | `posemeter pose` command (CSV read, solve, CSV write) | {p['t_cli']:.2f} s | {1e6 * p['t_cli'] / p['n']:.1f} µs | {p['t_cv'] / p['t_cli']:.2f}× faster |
 
@@ -137,7 +137,7 @@ shape tests) on {b['n']} simulated 1280×720 8-bit frames ({b['blobs']} blobs):
 def _per_distance_table(sim, res, Rc, tc, lin_R, lin_t, filt=None):
     """Rows for docs: per distance, per method: attitude and position errors vs truth
     and pitch/roll vs tilt sensor after zero alignment."""
-    from core.reference import compare, tilt_series
+    from core.near.reference import compare, tilt_series
     ref = tilt_series(sim.tilt_time, sim.tilt[:, 0], sim.tilt[:, 1])
     rows = []
     methods = [("linear start (eq. 15–18)", lin_R, lin_t),
@@ -165,7 +165,7 @@ def make_docs(out_dir=ROOT / "docs" / "img", seed=0, sigma=0.03):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from core.tracker import SegmentStreams, track
+    from core.segmented.tracker import SegmentStreams, track
 
     out_dir.mkdir(parents=True, exist_ok=True)
     sim = simulate_near(seed, n_images=0, centroid_sigma_px=sigma)
@@ -191,7 +191,7 @@ def make_docs(out_dir=ROOT / "docs" / "img", seed=0, sigma=0.03):
         lines.append(f"| {r[0]} | {r[1]} | {r[2]:.3f} | {r[3]:.3f} | {r[4]:.4f} | {r[5]:.4f} | "
                      f"{r[6]:.3f} | {r[7]:.2f} | {r[8]} |")
     # plots like the paper's Fig. 14-15: roll, pitch, yaw against time, linear vs refined
-    from core.reference import compare, tilt_series
+    from core.near.reference import compare, tilt_series
     ref = tilt_series(sim.tilt_time, sim.tilt[:, 0], sim.tilt[:, 1])
     for d, fig_name in ((1000.0, "near_1m.png"), (3000.0, "near_3m.png")):
         m = sim.distance_mm == d
@@ -263,9 +263,9 @@ def make_approach_figure(out_dir, seed=0):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from core.sim_segmented import simulate_segmented, streams_from_simulation
+    from core.segmented.sim import simulate_segmented, streams_from_simulation
+    from core.segmented.tracker import TrackerConfig, track
     from core.stats import relative_error, wrap_angle
-    from core.tracker import TrackerConfig, track
 
     sim = simulate_segmented(seed)
     st = streams_from_simulation(sim)

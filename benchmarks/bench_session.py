@@ -28,7 +28,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from core.peaks import simulate_lines
+from core.far.peaks import simulate_lines
 from core.session import SessionRecorder, read_session
 
 BOARDS = 4
@@ -152,15 +152,15 @@ def _unchunked(path, batches):
 
 def _replays(tmp: Path) -> list[str]:
     """Replay speed of each simulated kind (pipeline wall time vs the data's time span)."""
+    from core.far.sim import simulate_far
+    from core.near.sim import simulate_near
+    from core.segmented.sim import simulate_segmented
     from core.session.pipeline_beams import record_beams_simulation
     from core.session.pipeline_far import record_far_simulation
     from core.session.pipeline_near import record_near_simulation
     from core.session.pipeline_segmented import record_segmented_simulation
     from core.session.replay import replay
-    from core.sim_beams import simulate_beams
-    from core.sim_far import simulate_far
-    from core.sim_near import simulate_near
-    from core.sim_segmented import simulate_segmented
+    from core.system_a.sim import simulate_beams
 
     cases = [("beams", lambda p: record_beams_simulation(p, simulate_beams(0))),
              ("far", lambda p: record_far_simulation(p, simulate_far(0))),

@@ -21,9 +21,9 @@ def run() -> str:
     import cv2
     from scipy.spatial.transform import Rotation
 
-    from core import beams
-    from core.planecal import Features, calibrate_plane, fit_opencv, flexible_target
-    from core.sim_beams import simulate_beams
+    from core.system_a import beams
+    from core.system_a.planecal import Features, calibrate_plane, fit_opencv, flexible_target
+    from core.system_a.sim import simulate_beams
 
     cv2.setNumThreads(1)
     rng = np.random.default_rng(0)

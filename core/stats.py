@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from core.rotation import ARCMIN, matrix_to_euler, nearest_rotation
+from core.geometry.rotation import ARCMIN, matrix_to_euler, nearest_rotation
 
 AXES = ("pitch", "yaw", "roll")
 

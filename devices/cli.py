@@ -27,8 +27,8 @@ from pathlib import Path
 import numpy as np
 
 from core.cli.registry import Command
-from core.errors import InputError
-from core.fileio import write_json
+from core.io.errors import InputError
+from core.io.fileio import write_json
 
 
 def _add(p: argparse.ArgumentParser) -> None:
@@ -174,7 +174,7 @@ def _far_summary(fp, errors: list) -> dict | None:
 
 def _run_engine(eng, seconds: float) -> None:
     """Acquire for ``seconds`` with progress on a terminal; Ctrl-C stops cleanly."""
-    from core.progress import Progress
+    from core.io.progress import Progress
 
     eng.start()
     try:

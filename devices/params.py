@@ -2,7 +2,7 @@
 
 A driver declares its parameters once as a tuple of :class:`Param` (name, unit,
 default, range or choices); :class:`Params` holds the current values and checks
-every change, raising :class:`core.errors.InputError` with what is wrong and what
+every change, raising :class:`core.io.errors.InputError` with what is wrong and what
 is allowed.  Units are part of the name's documentation (``exposure_us`` is in
 microseconds, ``line_rate_hz`` in hertz) and of ``describe()``.
 """
@@ -13,7 +13,7 @@ import math
 from dataclasses import dataclass
 from typing import Any, Iterable, Mapping
 
-from core.errors import InputError
+from core.io.errors import InputError
 
 
 @dataclass(frozen=True)

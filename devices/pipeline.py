@@ -2,12 +2,12 @@
 
 :class:`FarPipeline` takes the engine's aligned sets of the four line boards (one
 frame counter = one exposure = one lit outer LED), finds the sub-pixel peak of
-every raw line with :func:`core.peaks.find_peaks` (or takes the board's own
+every raw line with :func:`core.far.peaks.find_peaks` (or takes the board's own
 strongest peak in peak mode), and locates the LED in 3-D with
-:func:`core.linecam.locate` on the calibrated line-camera rig.  Results go to
+:func:`core.far.linecam.locate` on the calibrated line-camera rig.  Results go to
 ``on_result`` as column arrays: ``t`` (s, device time), ``frame`` (counter),
 ``led`` (strobe phase, -1 unknown), ``X, Y, Z`` (mm, the rig's world frame),
-``n_cams``, ``status`` (``core.linecam`` codes; rows that could not be solved
+``n_cams``, ``status`` (``core.far.linecam`` codes; rows that could not be solved
 keep NaN coordinates and are counted in ``stats``).
 
 Device names must be the rig's camera names (``1L``, ``1R``, ``2L``, ``2R``).
@@ -20,8 +20,8 @@ from typing import Callable
 
 import numpy as np
 
-from core.linecam import OK, LineRig, locate
-from core.peaks import find_peaks
+from core.far.linecam import OK, LineRig, locate
+from core.far.peaks import find_peaks
 
 
 class FarPipeline:
@@ -77,9 +77,9 @@ class FarPipeline:
 
 
 class NearPipeline:
-    """Area-camera frames → LED centres (:func:`core.blobs.detect_frame`), ring
-    identification (:func:`core.blobs.identify_ring`, tracking the previous frame) →
-    planar pose (:func:`core.pnp.solve_planar_pose`, LM refined, flip resolved by
+    """Area-camera frames → LED centres (:func:`core.near.blobs.detect_frame`), ring
+    identification (:func:`core.near.blobs.identify_ring`, tracking the previous frame) →
+    planar pose (:func:`core.near.pnp.solve_planar_pose`, LM refined, flip resolved by
     continuity).  ``on_result`` gets ``t``, ``frame``, ``X, Y, Z`` (mm, target centre in
     the camera frame), ``pitch, yaw, roll`` (rad), ``rms_px``, ``status``; frames where
     the four LEDs were not found are counted (``stats["no_ring"]``), not returned.
@@ -88,7 +88,7 @@ class NearPipeline:
 
     def __init__(self, camera, target, on_result: Callable[[dict], None] | None = None,
                  sigma_px: float = 0.05):
-        from core.blobs import BlobParams
+        from core.near.blobs import BlobParams
         self.camera, self.target = camera, target
         self.on_result = on_result
         self.sigma = sigma_px
@@ -97,9 +97,9 @@ class NearPipeline:
         self.stats: Counter[str] = Counter()
 
     def process(self, frames: list) -> dict | None:
-        from core.blobs import detect_frame, identify_ring
-        from core.pnp import OK as POSE_OK
-        from core.pnp import solve_planar_pose
+        from core.near.blobs import detect_frame, identify_ring
+        from core.near.pnp import OK as POSE_OK
+        from core.near.pnp import solve_planar_pose
 
         imgs = [f for f in frames if f.kind == "image"]
         if not imgs:

@@ -27,8 +27,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from core.errors import InputError
-from core.fileio import read_json
+from core.io.errors import InputError
+from core.io.fileio import read_json
 from devices.areacam import AreaCamera, ReplayCamera, SimAreaCamera
 from devices.base import Device
 from devices.linecam_board import LineBoard
@@ -259,7 +259,7 @@ class Rig:
         """The line-camera rig for the far pipeline: the ``linecams`` calibration when
         given, else the simulated scene's own (perfect) rig; ``None`` if neither."""
         if "linecams" in self.cfg.calibrations:
-            from core.linecam import rig_from_dict
+            from core.far.linecam import rig_from_dict
             p = self.cfg.calibrations["linecams"]
             return rig_from_dict(read_json(p), str(p))
         if all(d.sim for d in self.cfg.devices if d.type == "linecam"):
@@ -270,7 +270,7 @@ class Rig:
         """The area camera's model for the near pipeline: the ``area_camera`` calibration
         (a pinhole CAMERA.json) when given, else the simulated scene's camera."""
         if "area_camera" in self.cfg.calibrations:
-            from core.camera import load_camera
+            from core.geometry.camera import load_camera
             return load_camera(self.cfg.calibrations["area_camera"])
         if all(d.sim for d in self.cfg.devices if d.type == "areacam"):
             return getattr(self.scene, "camera", None)
@@ -279,9 +279,9 @@ class Rig:
     def near_target(self):
         """The inner LED ring: the ``target`` calibration (TARGET.json) when given, else
         the 280 mm ring of seed 001."""
-        from core.pnp import ring_target
+        from core.near.pnp import ring_target
         if "target" in self.cfg.calibrations:
-            from core.pnp import load_target
+            from core.near.pnp import load_target
             return load_target(self.cfg.calibrations["target"])
         return ring_target(280.0, ("I1", "I2", "I3", "I4"))
 

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from core.rotation import euler_to_matrix
+from core.geometry.rotation import euler_to_matrix
 
 DEG = np.pi / 180.0
 

@@ -1,4 +1,4 @@
-"""The simulated twins driven by the core's System B simulator (``core.sim_segmented``).
+"""The simulated twins driven by the core's System B simulator (``core.segmented.sim``).
 
 :class:`CoreScene` has the interface of :class:`devices.scene.SimpleScene` (what the
 fake boards, the fake inclinometer and the simulated area camera ask), but its
@@ -6,8 +6,8 @@ geometry and motion are the core's: the four line cameras of the core's far
 rig simulator (with their mounting errors; ``rig`` is the calibration of that rig
 by the paper's procedure, which the far pipeline uses, ``true_rig`` what the fake
 boards image through), the area camera of
-``core.sim_near.near_camera()`` (with its distortion), the target's outer and
-inner rings, and the approach trajectory ``core.sim_segmented.approach`` (35 m →
+``core.near.sim.near_camera()`` (with its distortion), the target's outer and
+inner rings, and the approach trajectory ``core.segmented.sim.approach`` (35 m →
 1 m), played back and forth so that a live rig runs indefinitely.  The tilt
 sensor feels the same attitude: pitch and roll plus its mounting offset.
 
@@ -23,14 +23,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from core.camera import normalized_to_pixels
-from core.pnp import ring_target
-from core.rotation import euler_to_matrix
-from core.sim_near import INNER_NAMES, INNER_RING_MM, near_camera
-from core.sim_segmented import approach, outer_target
+from core.geometry.camera import normalized_to_pixels
+from core.geometry.rotation import euler_to_matrix
+from core.near.pnp import ring_target
+from core.near.sim import INNER_NAMES, INNER_RING_MM, near_camera
+from core.segmented.sim import approach, outer_target
 
 try:  # the far segment's strobe cycle (one dark slot); plain 4-LED cycle otherwise
-    from core.sim_far import STROBE_PATTERN
+    from core.far.sim import STROBE_PATTERN
 except ImportError:  # pragma: no cover - depends on the core version
     STROBE_PATTERN = (0, 1, 2, 3)
 
@@ -38,7 +38,7 @@ except ImportError:  # pragma: no cover - depends on the core version
 def _line_rigs(seed: int, sigma_px: float):
     """(true rig, calibrated rig): the core's simulated far rig with its mounting errors
     and the calibration the paper's procedure gives; one perfect rig on older cores."""
-    import core.sim_segmented as seg
+    import core.segmented.sim as seg
     if hasattr(seg, "calibrated_line_rig"):
         return seg.calibrated_line_rig(np.random.default_rng(seed), sigma_px)
     rig = seg.line_rig()  # pragma: no cover - older core

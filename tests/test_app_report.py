@@ -55,7 +55,7 @@ def test_damaged_session_shows_the_reader_message(qtbot, tmp_path):
 
 
 def test_survey_page_reports_read_and_skipped(qtbot, tmp_path):
-    from core.survey import format_gsi, read_points
+    from core.far.survey import format_gsi, read_points
     ids = ["101", "102", "103"]
     xyz = np.array([[1000.0, 2000.0, 300.0], [-1500.5, 2500.25, 310.0], [0.0, 0.0, 0.0]])
     f = tmp_path / "pts.gsi"

@@ -1,5 +1,5 @@
 """Nine-point wall calibration wizard: clicks on the image → the same calibration as
-calling core.planecal.calibrate_plane directly."""
+calling core.system_a.planecal.calibrate_plane directly."""
 
 import json
 
@@ -44,7 +44,7 @@ def _click_all(qtbot, w, uv):
 
 
 def test_clicks_give_the_direct_calibration(wizard, qtbot, tmp_path):
-    from core.planecal import calibrate_plane
+    from core.system_a.planecal import calibrate_plane
     wall = wizard.sim_wall
     true_uv = wall.camera.project(wall.feature_xy_true)
     _click_all(qtbot, wizard, true_uv)
@@ -91,7 +91,7 @@ def test_collinear_clicks_and_incomplete_input(wizard, qtbot):
 
 
 def test_collinear_sets_enter_the_calibration(wizard, qtbot):
-    from core.planecal import calibrate_plane
+    from core.system_a.planecal import calibrate_plane
     wall = wizard.sim_wall
     for u, v in wall.camera.project(wall.feature_xy_true):
         wizard.place(u + 0.7, v - 0.4)
@@ -114,7 +114,7 @@ def test_imported_files_give_the_command_line_calibration(qtbot, tmp_path):
     """Survey, collinear and check files of `posemeter simulate beams` imported into the
     wizard give what `posemeter calibrate plane` computes from the same files."""
     from core.cli.system_a import run_calibrate_plane
-    from core.sim_beams import simulate_beams, write_beams_simulation
+    from core.system_a.sim import simulate_beams, write_beams_simulation
     write_beams_simulation(simulate_beams(1), tmp_path)
     w = WallCalibrationWizard(Bridge())
     qtbot.addWidget(w)

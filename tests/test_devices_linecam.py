@@ -8,7 +8,7 @@ import time
 import numpy as np
 import pytest
 
-from core.peaks import find_peaks
+from core.far.peaks import find_peaks
 from devices.base import DeviceError, State
 from devices.engine import Engine
 from devices.linecam_board import LineBoard

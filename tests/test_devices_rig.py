@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from core.errors import InputError
+from core.io.errors import InputError
 from devices.rigconfig import DEFAULT_RIG, Rig, load_rig
 
 ROOT = Path(__file__).resolve().parent.parent

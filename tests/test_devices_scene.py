@@ -7,9 +7,9 @@ import time
 
 import numpy as np
 
-from core.camera import project
-from core.rotation import euler_to_matrix
-from core.sim_segmented import approach
+from core.geometry.camera import project
+from core.geometry.rotation import euler_to_matrix
+from core.segmented.sim import approach
 from devices.pipeline import FarPipeline
 from devices.rigconfig import Rig, load_rig
 from devices.scene_core import CoreScene
@@ -70,7 +70,7 @@ def test_engine_and_far_pipeline_recover_the_simulated_led_positions():
 
 
 def test_near_pipeline_pose_agrees_with_truth_and_with_the_tilt_sensor():
-    from core.pnp import ring_target
+    from core.near.pnp import ring_target
     from devices.pipeline import NearPipeline
 
     epoch = time.time()

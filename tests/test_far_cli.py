@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from core.cli.main import main
-from core.fileio import read_table
+from core.io.fileio import read_table
 
 pytestmark = pytest.mark.filterwarnings("ignore::RuntimeWarning")
 

@@ -7,8 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from core.errors import InputError
-from core.linecal import (
+from core.far.linecal import (
     _plane_residuals,
     calibrate_rig,
     estimate_noise,
@@ -17,9 +16,10 @@ from core.linecal import (
     linear_extrinsics,
     refine_camera,
 )
-from core.linecam import locate
-from core.rotation import rotvec_to_matrix
-from core.sim_far import FarConfig, simulate_far
+from core.far.linecam import locate
+from core.far.sim import FarConfig, simulate_far
+from core.geometry.rotation import rotvec_to_matrix
+from core.io.errors import InputError
 from core.stats import position_stats
 
 
@@ -106,7 +106,7 @@ def test_joint_refinement_meets_the_goal_when_its_model_holds():
 
 
 def test_the_paper_verification_points_are_in_every_simulation(sims):
-    from core.sim_far import PAPER_VERIFICATION
+    from core.far.sim import PAPER_VERIFICATION
     for sim in sims:
         assert np.array_equal(sim.ver_true[:3], PAPER_VERIFICATION)
         assert sim.cal_true.shape == (109, 3)

@@ -7,8 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from core.errors import InputError
-from core.linecam import (
+from core.far.linecam import (
     BEHIND,
     ILL_CONDITIONED,
     OK,
@@ -19,8 +18,9 @@ from core.linecam import (
     observation_matrix,
     rig_from_dict,
 )
-from core.rotation import rotvec_to_matrix
-from core.sim_far import FarConfig, make_rig, sample_points
+from core.far.sim import FarConfig, make_rig, sample_points
+from core.geometry.rotation import rotvec_to_matrix
+from core.io.errors import InputError
 
 
 @pytest.fixture(scope="module")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from core.peaks import ESTIMATORS, find_peaks, saturation_level, simulate_lines
+from core.far.peaks import ESTIMATORS, find_peaks, saturation_level, simulate_lines
 
 USUAL = dict(amplitude=(1500.0, 3500.0), width=(1.6, 2.4))   # the simulator's LED
 

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from core.strobe import DEFAULT_PATTERN, estimate_offset, identify
+from core.far.strobe import DEFAULT_PATTERN, estimate_offset, identify
 
 PAT = np.array(DEFAULT_PATTERN)
 P = len(PAT)
@@ -102,9 +102,9 @@ def test_never_a_wrong_label(offset, slips, dropped, occ_led, occ_start):
 
 def test_simulated_track_end_to_end():
     """Raw strobed signals of the four cameras → peaks → LED labels → 3-D LEDs."""
-    from core.linecam import locate
-    from core.peaks import find_peaks
-    from core.sim_far import FarConfig, simulate_far
+    from core.far.linecam import locate
+    from core.far.peaks import find_peaks
+    from core.far.sim import FarConfig, simulate_far
     sim = simulate_far(11, FarConfig(n_calibration=9, n_verification_random=0, track_cycles=60))
     F = len(sim.track_frame)
     U = np.full((F, 4), np.nan)

@@ -7,8 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from core.errors import InputError
-from core.survey import (
+from core.far.survey import (
     format_gsi,
     guess_format,
     match_ids,
@@ -16,6 +15,7 @@ from core.survey import (
     read_points_csv,
     read_points_gsi,
 )
+from core.io.errors import InputError
 
 # a station export as instruments write it: GSI-8 and GSI-16 blocks, angle-only
 # measurement blocks between coordinate blocks, words in any order, CRLF

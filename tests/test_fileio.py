@@ -1,4 +1,4 @@
-"""core.fileio: the contract's CSV rules, the C fast path equal to the general reader."""
+"""core.io.fileio: the contract's CSV rules, the C fast path equal to the general reader."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from core import fileio
-from core.errors import InputError
-from core.fileio import read_table, write_table
+from core.io import fileio
+from core.io.errors import InputError
+from core.io.fileio import read_table, write_table
 
 ids = st.text(alphabet="abcXYZ019-_.", min_size=1, max_size=6)
 nums = st.floats(-1e9, 1e9, allow_nan=False, allow_infinity=False)

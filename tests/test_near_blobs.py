@@ -2,8 +2,8 @@
 
 import numpy as np
 
-from core.blobs import BlobParams, detect_blobs, detect_frame, identify_ring
-from core.sim_near import render_spots, simulate_near
+from core.near.blobs import BlobParams, detect_blobs, detect_frame, identify_ring
+from core.near.sim import render_spots, simulate_near
 
 
 def test_centroid_rms_error_on_simulated_led_images_is_below_005_px():
@@ -95,11 +95,11 @@ def test_16_bit_and_float_images():
 def test_inner_ring_picked_among_both_rings_by_prediction_from_the_far_pose():
     # at the hand-over both rings are lit: 8 blobs, two squares; the inner LEDs'
     # positions predicted from the far segment's pose (a few px off) name them
-    from core.camera import project
-    from core.pnp import ring_target
-    from core.rotation import euler_to_matrix
-    from core.sim_near import near_camera
-    from core.sim_segmented import outer_target
+    from core.geometry.camera import project
+    from core.geometry.rotation import euler_to_matrix
+    from core.near.pnp import ring_target
+    from core.near.sim import near_camera
+    from core.segmented.sim import outer_target
     cam = near_camera()
     R = euler_to_matrix(np.radians([[5.0, -3.0, 8.0]]))
     t = np.array([[60.0, -40.0, 4800.0]])

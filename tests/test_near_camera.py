@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from core.camera import (
+from core.geometry.camera import (
     PinholeCamera,
     camera_from_fov,
     distort,
@@ -19,8 +19,8 @@ from core.camera import (
     undistort,
     undistort_pixels,
 )
-from core.errors import InputError
-from core.rotation import euler_to_matrix
+from core.geometry.rotation import euler_to_matrix
+from core.io.errors import InputError
 
 STRONG = (-0.5, 0.0, 0.0, 0.0, 0.0)
 

@@ -9,11 +9,11 @@ import h5py
 import numpy as np
 import pytest
 
-from core.camera import camera_from_fov, project
 from core.cli.main import main
-from core.fileio import read_table
-from core.pnp import ring_target
-from core.rotation import euler_to_matrix
+from core.geometry.camera import camera_from_fov, project
+from core.geometry.rotation import euler_to_matrix
+from core.io.fileio import read_table
+from core.near.pnp import ring_target
 
 NAMES = ("I1", "I2", "I3", "I4")
 
@@ -86,7 +86,7 @@ def test_detect_blobs_then_pose_from_the_images(simdir, capsys, tmp_path):
 
 
 def test_detect_blobs_reads_png_files(tmp_path, capsys):
-    from core.sim_near import render_spots
+    from core.near.sim import render_spots
     files = []
     for k in range(2):
         img = render_spots((120, 160), np.array([[40.3 + k, 60.6]]), np.array([1.5]),

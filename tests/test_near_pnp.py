@@ -6,8 +6,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from core.camera import camera_from_fov, project, undistort_pixels
-from core.pnp import (
+from core.geometry.camera import camera_from_fov, project, undistort_pixels
+from core.geometry.rotation import angle_between, euler_to_matrix, matrix_to_euler
+from core.near.pnp import (
     BEHIND,
     COLLINEAR,
     OK,
@@ -17,8 +18,7 @@ from core.pnp import (
     ring_target,
     solve_planar_pose,
 )
-from core.rotation import angle_between, euler_to_matrix, matrix_to_euler
-from core.sim_near import near_camera, simulate_near
+from core.near.sim import near_camera, simulate_near
 
 CAM = near_camera()
 RING = ring_target(280.0)
@@ -195,7 +195,7 @@ def test_exactly_fronto_parallel_target_is_solved_exactly():
 
 
 def test_non_planar_target_is_refused():
-    from core.pnp import PlanarTarget
+    from core.near.pnp import PlanarTarget
     bad = PlanarTarget(RING.names, RING.points + [0.0, 0.0, 1.0])
     with pytest.raises(ValueError, match="Z = 0"):
         solve_planar_pose(CAM, bad, np.zeros((1, 4, 2)))

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from core.errors import InputError
-from core.reference import compare, format_comparison, load_reference, resample, tilt_series
-from core.sim_near import attitude_profile
+from core.io.errors import InputError
+from core.near.reference import compare, format_comparison, load_reference, resample, tilt_series
+from core.near.sim import attitude_profile
 
 
 def test_resampling_is_exact_for_linear_motion_and_nan_outside():

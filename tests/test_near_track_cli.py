@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from core.cli.main import main
-from core.fileio import read_table
-from core.reference import compare, load_reference
+from core.io.fileio import read_table
+from core.near.reference import compare, load_reference
 
 
 def run(args, capsys):

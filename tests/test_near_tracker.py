@@ -3,11 +3,10 @@
 import numpy as np
 import pytest
 
-from core.absorient import absolute_orientation, align_strobe
-from core.rotation import angle_between, euler_to_matrix
-from core.sim_segmented import outer_target, simulate_segmented, streams_from_simulation
-from core.stats import relative_error, wrap_angle
-from core.tracker import (
+from core.geometry.absorient import absolute_orientation, align_strobe
+from core.geometry.rotation import angle_between, euler_to_matrix
+from core.segmented.sim import outer_target, simulate_segmented, streams_from_simulation
+from core.segmented.tracker import (
     COAST,
     FAR,
     INNER_OFF,
@@ -21,6 +20,7 @@ from core.tracker import (
     TrackerConfig,
     track,
 )
+from core.stats import relative_error, wrap_angle
 
 
 def test_absolute_orientation_exact_with_missing_points_and_scale():

@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from core.rotation import (
+from core.geometry.rotation import (
     angle_between,
     euler_to_matrix,
     matrix_to_euler,

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from core.cli.main import main
-from core.errors import InputError
+from core.io.errors import InputError
 from core.session import SessionRecorder, read_session, record_session
 
 ROOT = Path(__file__).resolve().parent.parent

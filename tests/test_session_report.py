@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 
 from core.cli.main import main
-from core.fileio import read_json, read_table, write_json
-from core.rotation import ARCMIN
+from core.geometry.rotation import ARCMIN
+from core.io.fileio import read_json, read_table, write_json
 from core.session import read_session, record_session, register_pipeline
 from core.session.pipeline_beams import beams_pipeline, record_beams_simulation
 from core.session.replay import unregister_pipeline
-from core.sim_beams import BeamsRigConfig, simulate_beams
+from core.system_a.sim import BeamsRigConfig, simulate_beams
 
 
 def toy_pipeline(streams, calibrations, config):

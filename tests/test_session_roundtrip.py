@@ -10,8 +10,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from core.errors import InputError
-from core.rotation import ARCMIN, euler_to_matrix, matrix_to_euler
+from core.geometry.rotation import ARCMIN, euler_to_matrix, matrix_to_euler
+from core.io.errors import InputError
 from core.session import (
     SessionRecorder,
     layout,

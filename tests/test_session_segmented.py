@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from core.cli.main import main
-from core.fileio import write_json
-from core.rotation import ARCMIN
+from core.geometry.rotation import ARCMIN
+from core.io.fileio import write_json
+from core.segmented.sim import simulate_segmented
 from core.session import read_session, replay
 from core.session.pipeline_segmented import record_segmented_simulation, segmented_pipeline
-from core.sim_segmented import simulate_segmented
 
 
 @pytest.fixture(scope="module")
@@ -78,8 +78,8 @@ def test_segmented_replay_same_and_perturbed(seg, tmp_path, capsys):
 
 # --------------------------------------------------------------------------- near-only sessions
 def test_near_session_round_trip_replay_and_report(tmp_path, capsys):
+    from core.near.sim import simulate_near
     from core.session.pipeline_near import near_pipeline, record_near_simulation
-    from core.sim_near import simulate_near
 
     sim = simulate_near(5, frames_per_distance=100, n_images=2)
     p = tmp_path / "near.h5"
@@ -104,8 +104,8 @@ def test_near_session_round_trip_replay_and_report(tmp_path, capsys):
 
 # --------------------------------------------------------------------------- far-only sessions
 def test_far_session_round_trip_replay_and_perturbed(tmp_path, capsys):
+    from core.far.sim import simulate_far
     from core.session.pipeline_far import far_pipeline, record_far_simulation
-    from core.sim_far import simulate_far
 
     sim = simulate_far(1)
     p = tmp_path / "far.h5"
@@ -122,7 +122,7 @@ def test_far_session_round_trip_replay_and_perturbed(tmp_path, capsys):
     assert len(s.residuals["calibration_points"]["dZ"]) == 109
     # a rig whose camera 1L is turned by 0.01° about its y axis moves the located LEDs
     rig = json.loads(json.dumps(s.calibrations["rig"]))
-    from core.rotation import rotvec_to_matrix
+    from core.geometry.rotation import rotvec_to_matrix
     R = np.asarray(rig["cameras"]["1L"]["R"])
     rig["cameras"]["1L"]["R"] = (rotvec_to_matrix([0, np.radians(0.01), 0]) @ R).tolist()
     f = tmp_path / "rig.json"
@@ -136,11 +136,11 @@ def test_far_session_round_trip_replay_and_perturbed(tmp_path, capsys):
 
 
 def test_report_shows_raw_lines_and_images(tmp_path):
+    from core.far.sim import FarConfig, simulate_far
+    from core.near.sim import simulate_near
     from core.session.pipeline_far import record_far_simulation
     from core.session.pipeline_near import record_near_simulation
     from core.session.report import _raw_figures
-    from core.sim_far import FarConfig, simulate_far
-    from core.sim_near import simulate_near
 
     record_far_simulation(tmp_path / "far.h5", simulate_far(0, FarConfig(track_cycles=20)))
     record_near_simulation(tmp_path / "near.h5", simulate_near(0, frames_per_distance=20,

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from core.cli.main import main
-from core.fileio import read_table
+from core.io.fileio import read_table
 
 ROOT = Path(__file__).resolve().parent.parent
 

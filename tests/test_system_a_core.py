@@ -8,11 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from core import beams, distortion, homography, tsai
-from core.crossratio import CollinearSet, cross_ratio, estimate_k1
-from core.errors import InputError
-from core.planecal import Features, calibrate_plane, flexible_target, plane_to_world, point_errors
-from core.rotation import (
+from core.geometry import distortion, homography
+from core.geometry.rotation import (
     ARCMIN,
     angle_between,
     euler_to_matrix,
@@ -20,8 +17,18 @@ from core.rotation import (
     nearest_rotation,
     rotvec_to_matrix,
 )
-from core.sim_beams import BeamsRigConfig, WallCameraTruth, nine_point_layout, simulate_beams
+from core.io.errors import InputError
 from core.stats import attitude_report, estimate_alignment
+from core.system_a import beams, tsai
+from core.system_a.crossratio import CollinearSet, cross_ratio, estimate_k1
+from core.system_a.planecal import (
+    Features,
+    calibrate_plane,
+    flexible_target,
+    plane_to_world,
+    point_errors,
+)
+from core.system_a.sim import BeamsRigConfig, WallCameraTruth, nine_point_layout, simulate_beams
 
 SIZE = (1280, 1024)
 CENTER = ((SIZE[0] - 1) / 2, (SIZE[1] - 1) / 2)

@@ -14,11 +14,11 @@ import sys
 
 import numpy as np
 
-from core import beams
-from core.planecal import Features, calibrate_plane, plane_to_world
-from core.rotation import euler_to_matrix
-from core.sim_beams import simulate_beams
+from core.geometry.rotation import euler_to_matrix
 from core.stats import attitude_report
+from core.system_a import beams
+from core.system_a.planecal import Features, calibrate_plane, plane_to_world
+from core.system_a.sim import simulate_beams
 
 
 def one(seed: int):

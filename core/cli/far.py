@@ -10,16 +10,14 @@ from pathlib import Path
 import numpy as np
 
 from core.cli.registry import Command
-from core.errors import InputError
-from core.fileio import read_json, read_table, write_json, write_table
-from core.linecal import (
+from core.far.linecal import (
     DEFAULT_REFINEMENT,
     REFINEMENTS,
     calibrate_rig,
     format_table1,
     format_table2,
 )
-from core.linecam import (
+from core.far.linecam import (
     OK,
     STATUS_TEXT,
     intrinsics_from_dict,
@@ -27,9 +25,11 @@ from core.linecam import (
     observation_matrix,
     rig_from_dict,
 )
-from core.peaks import DEFAULT_ESTIMATOR, ESTIMATORS, find_peaks
+from core.far.peaks import DEFAULT_ESTIMATOR, ESTIMATORS, find_peaks
+from core.far.survey import match_ids, read_points
+from core.io.errors import InputError
+from core.io.fileio import read_json, read_table, write_json, write_table
 from core.stats import position_stats
-from core.survey import match_ids, read_points
 
 
 def _warn(msg: str) -> None:
@@ -86,7 +86,7 @@ def _run_calibrate(args) -> int:
                             f"camera {n}; 0 … {intr[n].pixels - 1} is needed", int(out[0]))
     match = match_ids(pts.ids, obs["id"])
     keep = np.isin(obs["id"], match.matched)
-    from core.linecam import LineRig
+    from core.far.linecam import LineRig
     dummy = LineRig(tuple(intr[n].with_extrinsics(np.eye(3), 0.0, 0.0) for n in used))
     ids, U = observation_matrix(dummy, obs["id"][keep], camcol[keep], obs["u"][keep],
                                 args.obs, obs.lines[keep])
@@ -262,7 +262,7 @@ def _add_sim(p):
 
 
 def _run_sim(args) -> int:
-    from core.sim_far import simulate_far, write_far_simulation
+    from core.far.sim import simulate_far, write_far_simulation
     out = Path(args.output)
     if out.exists() and not out.is_dir():
         raise InputError("exists and is not a directory; give a directory", args.output)

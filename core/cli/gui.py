@@ -6,7 +6,7 @@ import argparse
 import importlib
 
 from core.cli.registry import Command
-from core.errors import InputError
+from core.io.errors import InputError
 
 
 def _add(p: argparse.ArgumentParser) -> None:

@@ -15,7 +15,7 @@ from typing import Sequence
 
 import core
 from core.cli.registry import Command
-from core.errors import InputError
+from core.io.errors import InputError
 
 #: command modules, in the order their commands appear in ``--help``
 MODULES = ("core.cli.system_a", "core.cli.far", "core.cli.near", "core.cli.session",

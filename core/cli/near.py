@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 
 from core.cli.registry import Command
-from core.errors import InputError
-from core.fileio import read_table, write_json, write_table
+from core.io.errors import InputError
+from core.io.fileio import read_table, write_json, write_table
 
 DEFAULT_SIGMA = 0.03
 
@@ -61,7 +61,7 @@ def read_observations(path, target):
 
 
 def _status_summary(status) -> str:
-    from core.pnp import STATUS
+    from core.near.pnp import STATUS
     counts = np.bincount(status, minlength=len(STATUS))
     return ", ".join(f"{c} {STATUS[k]}" for k, c in enumerate(counts) if k and c)
 
@@ -91,9 +91,9 @@ def _add_pose(p: argparse.ArgumentParser) -> None:
 
 
 def _run_pose(args: argparse.Namespace) -> int:
-    from core.camera import load_camera
-    from core.pnp import OK, STATUS, load_target, solve_planar_pose
-    from core.rotation import matrix_to_euler
+    from core.geometry.camera import load_camera
+    from core.geometry.rotation import matrix_to_euler
+    from core.near.pnp import OK, STATUS, load_target, solve_planar_pose
 
     if not (args.sigma > 0 and np.isfinite(args.sigma)):
         raise InputError(f"--sigma is {args.sigma}; a positive number of pixels is needed")
@@ -101,7 +101,7 @@ def _run_pose(args: argparse.Namespace) -> int:
     target = load_target(args.target)
     ref = None
     if args.reference:
-        from core.reference import load_reference
+        from core.near.reference import load_reference
         ref = load_reference(args.reference)
     frames, uv, times = read_observations(args.obs, target)
     res = solve_planar_pose(camera, target, uv, sigma_px=args.sigma, method=args.method,
@@ -145,7 +145,7 @@ def _run_pose(args: argparse.Namespace) -> int:
         if times is None:
             raise InputError("--reference needs measurement times: add a t column (s) to "
                              "OBS.csv", args.obs)
-        from core.reference import compare, format_comparison
+        from core.near.reference import compare, format_comparison
         if not (args.max_lag >= 0 and np.isfinite(args.max_lag)):
             raise InputError(f"--max-lag is {args.max_lag}; a non-negative number of seconds "
                              "is needed")
@@ -263,8 +263,8 @@ def _run_blobs(args: argparse.Namespace) -> int:
 
 
 def _detect_all(args, images, names) -> int:
-    from core.blobs import BlobParams, detect_frame, identify_ring
-    from core.progress import Progress
+    from core.io.progress import Progress
+    from core.near.blobs import BlobParams, detect_frame, identify_ring
 
     params = BlobParams(k_sigma=args.k_sigma, min_contrast=args.min_contrast,
                         min_area=args.min_area, max_area=args.max_area,
@@ -344,7 +344,7 @@ def _write_h5_images(path: Path, images, frames) -> None:
 
 
 def write_near_set(sim, d: Path) -> list[str]:
-    """Write a :class:`core.sim_near.NearSimulation` as the near commands' input files."""
+    """Write a :class:`core.near.sim.NearSimulation` as the near commands' input files."""
     deg = np.degrees
     write_json(d / "camera.json", sim.camera.as_json())
     write_json(d / "target.json", {"points": {n: p.tolist() for n, p in
@@ -407,7 +407,7 @@ def _parse_distances(text: str) -> tuple[float, ...]:
 
 
 def _run_sim_near(args: argparse.Namespace) -> int:
-    from core.sim_near import simulate_near
+    from core.near.sim import simulate_near
 
     if args.frames < 1 or args.images < 0:
         raise InputError("--frames must be ≥ 1 and --images ≥ 0")
@@ -442,7 +442,7 @@ def _target_json(target) -> dict:
 
 
 def write_segmented_set(sim, d: Path) -> list[str]:
-    """Write a :class:`core.sim_segmented.SegmentedSimulation` as input files for
+    """Write a :class:`core.segmented.sim.SegmentedSimulation` as input files for
     ``track`` (and ``locate`` / ``pose`` on their own)."""
     deg = np.degrees
     write_json(d / "rig.json", sim.rig.as_dict())
@@ -488,7 +488,7 @@ def write_segmented_set(sim, d: Path) -> list[str]:
 
 
 def _run_sim_seg(args: argparse.Namespace) -> int:
-    from core.sim_segmented import simulate_segmented
+    from core.segmented.sim import simulate_segmented
 
     if not (10.0 <= args.duration <= 3600.0):
         raise InputError(f"--duration {args.duration}: 10–3600 s is needed")
@@ -547,8 +547,8 @@ def _far_led_series(rig, path, frames_path, outer, sigma):
     strobe pattern, its position by ``locate``.  ``far_frames.csv`` (``counter,t``, every
     received frame, lit or dark) tells dark frames from dropped ones; without it the
     counters are taken as contiguous."""
-    from core.linecam import observation_matrix
-    from core.sim_segmented import far_led_series
+    from core.far.linecam import observation_matrix
+    from core.segmented.sim import far_led_series
 
     tab = read_table(path, ["id", "camera", "u", "t", "counter"], numeric=["u", "t", "counter"],
                      integer=["counter"])
@@ -583,11 +583,11 @@ def _far_led_series(rig, path, frames_path, outer, sigma):
 
 
 def _run_track(args: argparse.Namespace) -> int:
-    from core.camera import load_camera
-    from core.fileio import read_json
-    from core.linecam import rig_from_dict
-    from core.pnp import load_target, solve_planar_pose
-    from core.tracker import (
+    from core.far.linecam import rig_from_dict
+    from core.geometry.camera import load_camera
+    from core.io.fileio import read_json
+    from core.near.pnp import load_target, solve_planar_pose
+    from core.segmented.tracker import (
         QUALITY_NAMES,
         SEGMENT_NAMES,
         SegmentStreams,
@@ -654,7 +654,7 @@ def _run_track(args: argparse.Namespace) -> int:
     if args.truth:
         print(track_summary(tr, args.truth))
     if args.reference:
-        from core.reference import compare, format_comparison, load_reference
+        from core.near.reference import compare, format_comparison, load_reference
         ref = load_reference(args.reference)
         near = tr.segment == 1
         if near.sum() >= 2:
@@ -702,7 +702,7 @@ def _track_recorded_session(args: argparse.Namespace, path: Path) -> int:
     print(f"{len(seg)} samples from {path}: {int(np.sum(seg == 'far'))} far, "
           f"{int(np.sum(seg == 'near'))} near, {int(cols['handover'].sum())} with both rings lit")
     if args.reference and np.sum(seg == "near") >= 2:
-        from core.reference import compare, format_comparison, load_reference
+        from core.near.reference import compare, format_comparison, load_reference
         near = seg == "near"
         e = np.stack([pose["pitch"], pose["yaw"], pose["roll"]], -1)[near]
         c = compare(np.asarray(pose["t"])[near], e, load_reference(args.reference))
@@ -712,7 +712,7 @@ def _track_recorded_session(args: argparse.Namespace, path: Path) -> int:
 
 
 def track_summary(tr, truth_path) -> str:
-    """Errors of a :class:`core.tracker.Track` against a truth CSV, per segment."""
+    """Errors of a :class:`core.segmented.tracker.Track` against a truth CSV, per segment."""
     from core.stats import relative_error, wrap_angle
 
     tab = read_table(truth_path, ["t", "X", "Y", "Z", "pitch", "yaw", "roll"])

@@ -13,7 +13,7 @@ class Command:
 
     ``path`` is the word sequence after ``posemeter`` (``("calibrate", "plane")``);
     ``add_arguments`` fills the sub-parser; ``run(args)`` does the work and returns
-    the exit code (normally 0).  ``run`` raises :class:`core.errors.InputError` for
+    the exit code (normally 0).  ``run`` raises :class:`core.io.errors.InputError` for
     bad input; the dispatcher formats it.
     """
 

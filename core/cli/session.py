@@ -6,8 +6,8 @@ import argparse
 import sys
 
 from core.cli.registry import Command
-from core.errors import InputError
-from core.fileio import read_json
+from core.io.errors import InputError
+from core.io.fileio import read_json
 
 REPORT_HELP = """\
 Summarise a recorded session on stdout: session facts, the papers' tables

@@ -9,14 +9,14 @@ from pathlib import Path
 
 import numpy as np
 
-from core import beams as beams_mod
-from core.crossratio import CollinearSet
-from core.errors import InputError
-from core.fileio import json_get, read_json, read_table, write_json, write_table
-from core.homography import estimate_sigma
-from core.planecal import METHODS as PLANE_METHODS
-from core.planecal import Features, calibrate_plane, load_mapping, plane_to_world
-from core.rotation import euler_to_matrix, matrix_to_euler
+from core.geometry.homography import estimate_sigma
+from core.geometry.rotation import euler_to_matrix, matrix_to_euler
+from core.io.errors import InputError
+from core.io.fileio import json_get, read_json, read_table, write_json, write_table
+from core.system_a import beams as beams_mod
+from core.system_a.crossratio import CollinearSet
+from core.system_a.planecal import METHODS as PLANE_METHODS
+from core.system_a.planecal import Features, calibrate_plane, load_mapping, plane_to_world
 
 from .registry import Command
 
@@ -320,7 +320,7 @@ def _add_simulate(p: argparse.ArgumentParser) -> None:
 
 
 def _simulate(args, session: bool = True):
-    from core.sim_beams import BeamsRigConfig, simulate_beams, write_beams_simulation
+    from core.system_a.sim import BeamsRigConfig, simulate_beams, write_beams_simulation
     if not 0 <= args.dropout < 1:
         raise InputError(f"--dropout {args.dropout} must be in [0, 1)")
     cfg = BeamsRigConfig(dropout=args.dropout)
@@ -347,7 +347,7 @@ def _run_simulate(args) -> int:
 
 
 def _run_demo(args) -> int:
-    from core.demo_beams import run_demo
+    from core.system_a.demo import run_demo
     return run_demo(args)
 
 

@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from core.errors import InputError
-from core.fileio import write_json, write_table
+from core.io.errors import InputError
+from core.io.fileio import write_json, write_table
 from core.session import layout as L
 from core.session.reader import Session
 from core.session.statistics import compare

@@ -36,7 +36,7 @@ import json
 import math
 from typing import Any, Mapping
 
-from core.fileio import jsonable
+from core.io.fileio import jsonable
 
 FORMAT_NAME = "posemeter-session"
 FORMAT_VERSION = "1.0"

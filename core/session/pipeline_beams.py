@@ -15,8 +15,8 @@ Session content (``docs/session_format.md``, "kind beams"):
   ``dX``, ``dY``, ``error`` (mm) of the mapping used (seed 000 Fig. 8).
 
 The pipeline is the ``measure beams`` chain, from the public System A functions:
-pixels → undistort + plane homography (:func:`core.planecal.load_mapping`) →
-world through ``plane_to_world`` → beam attitude (:func:`core.beams.attitude`).
+pixels → undistort + plane homography (:func:`core.system_a.planecal.load_mapping`) →
+world through ``plane_to_world`` → beam attitude (:func:`core.system_a.beams.attitude`).
 """
 
 from __future__ import annotations
@@ -25,13 +25,13 @@ from typing import Mapping
 
 import numpy as np
 
-from core import beams as beams_mod
-from core.errors import InputError
-from core.homography import estimate_sigma
-from core.planecal import Features, calibrate_plane, load_mapping
-from core.rotation import matrix_to_euler
+from core.geometry.homography import estimate_sigma
+from core.geometry.rotation import matrix_to_euler
+from core.io.errors import InputError
 from core.session.record import record_simulation
 from core.session.replay import register_pipeline
+from core.system_a import beams as beams_mod
+from core.system_a.planecal import Features, calibrate_plane, load_mapping
 
 KIND = "beams"
 

@@ -12,8 +12,8 @@ Session content (``docs/session_format.md``, "kind far"):
 * ``residuals/calibration_points``, ``residuals/verification_points``: per point
   ``dX``, ``dY``, ``dZ`` (mm) reconstructed − surveyed (seed 001 Fig. 13, Tables 1–2).
 
-The pipeline is ``detect peaks`` + ``locate``: :func:`core.peaks.find_peaks` on each
-camera's raw lines, then :func:`core.linecam.locate` on the frames' pixel rows.
+The pipeline is ``detect peaks`` + ``locate``: :func:`core.far.peaks.find_peaks` on each
+camera's raw lines, then :func:`core.far.linecam.locate` on the frames' pixel rows.
 """
 
 from __future__ import annotations
@@ -22,10 +22,10 @@ from typing import Mapping
 
 import numpy as np
 
-from core.errors import InputError
-from core.linecal import calibrate_rig
-from core.linecam import locate, rig_from_dict
-from core.peaks import DEFAULT_ESTIMATOR, find_peaks
+from core.far.linecal import calibrate_rig
+from core.far.linecam import locate, rig_from_dict
+from core.far.peaks import DEFAULT_ESTIMATOR, find_peaks
+from core.io.errors import InputError
 from core.session.record import record_simulation
 from core.session.replay import register_pipeline
 
@@ -72,7 +72,7 @@ def record_far_simulation(path, sim, provenance: Mapping | None = None,
                           frame_rate_hz: float = SIM_FRAME_RATE_HZ) -> str:
     """Record a simulated far-segment run (``simulate far`` → ``DIR/session.h5``).
 
-    ``sim`` is a :class:`core.sim_far.FarSimulation`.  The rig is calibrated here from
+    ``sim`` is a :class:`core.far.sim.FarSimulation`.  The rig is calibrated here from
     the simulated survey as ``calibrate linecams`` does (default refinement); the
     results are the replay pipeline's output.  Returns the session uuid.
     """

@@ -13,7 +13,7 @@ Session content (``docs/session_format.md``, "kind near"):
   gives one table per station as seed 001 Fig. 14–15 do);
 * ``reference/pose``: the truth (simulations); ``reference/pose_tilt``: the tilt sensor.
 
-The pipeline is :func:`core.pnp.solve_planar_pose` (linear start + LM, both planar
+The pipeline is :func:`core.near.pnp.solve_planar_pose` (linear start + LM, both planar
 candidates, tracking continuity) on the recorded centroids.
 """
 
@@ -23,8 +23,8 @@ from typing import Mapping
 
 import numpy as np
 
-from core.errors import InputError
-from core.pnp import solve_planar_pose
+from core.io.errors import InputError
+from core.near.pnp import solve_planar_pose
 from core.session.pipeline_segmented import (
     camera_from_record,
     pose_reference,
@@ -64,7 +64,7 @@ register_pipeline(KIND, near_pipeline, units=UNITS)
 def record_near_simulation(path, sim, provenance: Mapping | None = None) -> str:
     """Record a simulated near-segment run (``simulate near`` → ``DIR/session.h5``).
 
-    ``sim`` is a :class:`core.sim_near.NearSimulation`.  Returns the session uuid.
+    ``sim`` is a :class:`core.near.sim.NearSimulation`.  Returns the session uuid.
     """
     block = np.array([f"{d / 1000:g} m" for d in sim.distance_mm])
     config = {"centroid_sigma_px": float(sim.centroid_sigma_px),

@@ -31,14 +31,12 @@ from typing import Mapping
 
 import numpy as np
 
-from core.camera import PinholeCamera
-from core.errors import InputError
-from core.fileio import json_get
-from core.linecam import locate, rig_from_dict
-from core.pnp import PlanarTarget, solve_planar_pose
-from core.session.record import record_simulation
-from core.session.replay import register_pipeline
-from core.tracker import (
+from core.far.linecam import locate, rig_from_dict
+from core.geometry.camera import PinholeCamera
+from core.io.errors import InputError
+from core.io.fileio import json_get
+from core.near.pnp import PlanarTarget, solve_planar_pose
+from core.segmented.tracker import (
     QUALITY_NAMES,
     SEGMENT_NAMES,
     SegmentStreams,
@@ -47,6 +45,8 @@ from core.tracker import (
     far_streams,
     track,
 )
+from core.session.record import record_simulation
+from core.session.replay import register_pipeline
 
 KIND = "segmented"
 SD_NAMES = ("sd_X", "sd_Y", "sd_Z", "sd_pitch", "sd_yaw", "sd_roll")
@@ -129,7 +129,7 @@ def record_segmented_simulation(path, sim, provenance: Mapping | None = None,
                                 tracker: TrackerConfig | None = None) -> str:
     """Record a simulated System B approach (``simulate segmented`` → ``DIR/session.h5``).
 
-    ``sim`` is a :class:`core.sim_segmented.SegmentedSimulation`; the results are the
+    ``sim`` is a :class:`core.segmented.sim.SegmentedSimulation`; the results are the
     replay pipeline's output (so a replay reproduces them bit for bit).  Returns the uuid.
     """
     config = {"tracker": asdict(tracker or TrackerConfig()),

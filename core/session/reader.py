@@ -21,7 +21,7 @@ from typing import Any
 import h5py
 import numpy as np
 
-from core.errors import InputError
+from core.io.errors import InputError
 from core.session import layout as L
 
 Series = dict[str, dict[str, np.ndarray]]

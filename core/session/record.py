@@ -10,7 +10,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from core.errors import InputError
+from core.io.errors import InputError
 from core.session.recorder import SessionRecorder
 
 SeriesIn = Mapping[str, Mapping[str, Any]]

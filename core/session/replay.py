@@ -30,7 +30,7 @@ from typing import Callable, Mapping
 
 import numpy as np
 
-from core.errors import InputError
+from core.io.errors import InputError
 from core.session.layout import dumps
 from core.session.reader import Series, file_sha256, read_session
 from core.session.record import record_session

@@ -27,8 +27,8 @@ from typing import Any, Iterable
 import numpy as np
 
 from core import stats
-from core.errors import InputError
-from core.fileio import atomic_write
+from core.io.errors import InputError
+from core.io.fileio import atomic_write
 from core.session import layout as L
 from core.session.reader import Session
 from core.session.statistics import Comparison, comparison_statistics, comparisons

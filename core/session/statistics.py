@@ -25,8 +25,8 @@ from typing import Mapping
 import numpy as np
 
 from core import stats
-from core.errors import InputError
-from core.rotation import ARCMIN, euler_to_matrix, matrix_to_euler
+from core.geometry.rotation import ARCMIN, euler_to_matrix, matrix_to_euler
+from core.io.errors import InputError
 from core.session import layout as L
 
 

@@ -24,8 +24,8 @@ from typing import Sequence
 import numpy as np
 from scipy.optimize import least_squares
 
-from core.distortion import undistort
-from core.errors import InputError
+from core.geometry.distortion import undistort
+from core.io.errors import InputError
 
 
 def cross_ratio(p) -> np.ndarray:

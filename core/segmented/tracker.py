@@ -311,12 +311,12 @@ def far_streams(times, led_time, led_pos, led_var, outer_points, world_to_camera
 
     ``led_time``/``led_pos``/``led_var``: per LED k, (M_k,) s, (M_k, 3) mm and (M_k, 3)
     mm² (per-axis variance); ``outer_points`` (K, 3) target frame.  Strobe times are
-    aligned (:func:`core.absorient.align_strobe`), then absolute orientation gives the
+    aligned (:func:`core.geometry.absorient.align_strobe`), then absolute orientation gives the
     ring pose; ``world_to_camera`` = ``(R, t)`` maps the far world frame into the
     measuring frame.  Returns ``(t (N, 3), euler (N, 3), var (N, 6))``.
     """
-    from core.absorient import absolute_orientation, align_strobe
-    from core.rotation import matrix_to_euler
+    from core.geometry.absorient import absolute_orientation, align_strobe
+    from core.geometry.rotation import matrix_to_euler
 
     times = np.asarray(times, float)
     cycle = np.max([np.median(np.diff(t)) for t in led_time if len(t) > 1])

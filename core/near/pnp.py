@@ -5,7 +5,7 @@ Frames and units
 Target frame: the target plane is ``Z = 0``, origin at the ring centre (mm).  The pose
 ``(R, t)`` maps target coordinates into the camera frame, ``x_cam = R x_target + t``
 (mm), and its Euler angles ``(pitch, yaw, roll)`` are the project's (seed 001 eq. 11,
-``core.rotation``).  Observations are observed (distorted) pixels.
+``core.geometry.rotation``).  Observations are observed (distorted) pixels.
 
 Method
 ------
@@ -34,10 +34,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from core.camera import PinholeCamera, distort_jacobian, undistort_pixels
-from core.errors import InputError
-from core.fileio import json_get, read_json
-from core.rotation import angle_between, euler_to_matrix, matrix_to_euler
+from core.geometry.camera import PinholeCamera, distort_jacobian, undistort_pixels
+from core.geometry.rotation import angle_between, euler_to_matrix, matrix_to_euler
+from core.io.errors import InputError
+from core.io.fileio import json_get, read_json
 
 #: why a frame could not be solved (index = ``PoseResult.status``)
 STATUS = ("ok", "fewer than four points", "collinear points", "points behind the camera",

@@ -21,8 +21,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from core.errors import InputError
-from core.fileio import read_table, read_text
+from core.io.errors import InputError
+from core.io.fileio import read_table, read_text
 
 #: mm per data unit, by the unit digit of a GSI coordinate word
 GSI_UNITS = {"0": 1.0, "6": 0.1, "8": 0.01, "1": 0.3048, "7": 0.03048}

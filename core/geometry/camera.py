@@ -25,8 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from core.errors import InputError
-from core.fileio import json_get, read_json
+from core.io.errors import InputError
+from core.io.fileio import json_get, read_json
 
 
 @dataclass(frozen=True)

@@ -25,10 +25,10 @@ from pathlib import Path
 
 import numpy as np
 
-from core import distortion
-from core.fileio import write_json, write_table
-from core.planecal import plane_to_world
-from core.rotation import euler_to_matrix, matrix_to_euler, rotvec_to_matrix
+from core.geometry import distortion
+from core.geometry.rotation import euler_to_matrix, matrix_to_euler, rotvec_to_matrix
+from core.io.fileio import write_json, write_table
+from core.system_a.planecal import plane_to_world
 
 
 @dataclass(frozen=True)
@@ -51,7 +51,7 @@ class WallCameraTruth:
         return distortion.distort(ideal, self.k1, self.center)
 
     def image_to_plane(self, uv) -> np.ndarray:
-        from core.homography import apply
+        from core.geometry.homography import apply
         K = np.array([[self.f, 0, self.center[0]], [0, self.f, self.center[1]], [0, 0, 1.0]])
         H = K @ np.column_stack([self.R[:, 0], self.R[:, 1], self.T])
         return apply(np.linalg.inv(H), distortion.undistort(uv, self.k1, self.center))

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from core.errors import InputError
+from core.io.errors import InputError
 
 METHODS = ("optimal", "paper")
 

@@ -167,7 +167,7 @@ def detect_blobs(images, params: BlobParams = BlobParams()) -> Blobs:
 
 # --------------------------------------------------------------------------- identification
 #: image directions (radians, atan2(dv, du)) of ring LEDs 1..4 from the ring centre at
-#: zero attitude: +X → right, +Y → down (target frame of ``core.sim_near``)
+#: zero attitude: +X → right, +Y → down (target frame of ``core.near.sim``)
 RING_DIRECTIONS = np.radians([0.0, 90.0, 180.0, -90.0])
 
 

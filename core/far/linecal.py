@@ -35,9 +35,9 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.sparse import lil_matrix
 
-from core.errors import InputError
-from core.linecam import LineCamera, LineIntrinsics, LineRig, locate
-from core.rotation import rotvec_to_matrix
+from core.far.linecam import LineCamera, LineIntrinsics, LineRig, locate
+from core.geometry.rotation import rotvec_to_matrix
+from core.io.errors import InputError
 from core.stats import PositionStats, position_stats, relative_error
 
 REFINEMENTS = ("linear", "plane", "image", "joint")
@@ -239,7 +239,7 @@ class RigCalibration:
 
     ``rig`` the calibrated cameras; ``method`` the refinement used; ``stats`` the
     paper's Table 1 over the calibration points reconstructed with the rig
-    (:func:`core.linecam.locate`) against their surveyed coordinates; ``located``
+    (:func:`core.far.linecam.locate`) against their surveyed coordinates; ``located``
     ``(N, 3)`` those reconstructions (NaN where refused); ``ids`` the points;
     ``per_camera`` RMS image and plane residuals and the point count per camera.
     """

@@ -21,9 +21,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import least_squares
 
-from core.distortion import distort, undistort
-from core.errors import InputError
-from core.rotation import nearest_rotation, rotvec_to_matrix
+from core.geometry.distortion import distort, undistort
+from core.geometry.rotation import nearest_rotation, rotvec_to_matrix
+from core.io.errors import InputError
 
 
 @dataclass(frozen=True)
@@ -200,6 +200,6 @@ def calibrate(uv, xy, center, refine: bool = True, min_tilt_deg: float = 0.5) ->
 
 def image_to_plane(camera: TsaiCamera, uv) -> np.ndarray:
     """Real pixels → plane mm through a Tsai camera (undistort, then inverse homography)."""
-    from core.homography import apply
+    from core.geometry.homography import apply
     ideal = undistort(uv, camera.k1, camera.center)
     return apply(np.linalg.inv(camera.homography), ideal)

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import least_squares
 
-from core.errors import InputError
+from core.io.errors import InputError
 
 
 def apply(H, xy) -> np.ndarray:

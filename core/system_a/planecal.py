@@ -2,11 +2,11 @@
 
 The chain (``calibrate_plane``):
 
-1. ``k1`` from cross-ratio invariance over the collinear sets (:mod:`core.crossratio`);
-2. undistort the features, ML homography plane → ideal image (:mod:`core.homography`);
+1. ``k1`` from cross-ratio invariance over the collinear sets (:mod:`core.system_a.crossratio`);
+2. undistort the features, ML homography plane → ideal image (:mod:`core.geometry.homography`);
 3. flexible target: a uniform grid of virtual plane points over the whole field of
    view, mapped through ``H`` and back through the distortion model (§2.2, Fig. 5);
-4. Tsai's coplanar two-step calibration on that target (:mod:`core.tsai`).
+4. Tsai's coplanar two-step calibration on that target (:mod:`core.system_a.tsai`).
 
 For comparison the record also holds a joint maximum-likelihood fit of ``k1`` and
 ``H`` on all observed points, and OpenCV's ``calibrateCamera`` on the flexible
@@ -26,9 +26,10 @@ from typing import Mapping, Sequence
 import numpy as np
 from scipy.optimize import least_squares
 
-from core import distortion, homography, tsai
-from core.crossratio import CollinearSet, estimate_k1, validate_sets
-from core.errors import InputError
+from core.geometry import distortion, homography
+from core.io.errors import InputError
+from core.system_a import tsai
+from core.system_a.crossratio import CollinearSet, estimate_k1, validate_sets
 
 METHODS = ("tsai", "homography", "joint", "opencv")
 #: used when no check points are given: the joint ML fit had the lowest worst-case
@@ -92,7 +93,7 @@ class PlaneMapping:
 
     @classmethod
     def from_dict(cls, d: Mapping, file: str | None = None) -> "PlaneMapping":
-        from core.fileio import json_get
+        from core.io.fileio import json_get
         model = d.get("model", "radial")
         H = json_get(d, "homography", file, "array", (3, 3), where="models")
         center = json_get(d, "center", file, "array", (2,), where="models")
@@ -368,7 +369,7 @@ def load_mapping(record: Mapping, method: str | None = None, file: str | None = 
     A minimal record with only ``k1``, ``distortion_center`` and ``homography`` maps
     through that homography.
     """
-    from core.fileio import json_get
+    from core.io.fileio import json_get
     if record.get("kind") != "plane-camera":
         raise InputError(f"not a plane-camera calibration (kind = {record.get('kind')!r}); "
                          "give a file written by 'posemeter calibrate plane'", file)

@@ -14,14 +14,14 @@ from pathlib import Path
 
 import numpy as np
 
-from core import beams as beams_mod
-from core.rotation import ARCMIN, euler_to_matrix, matrix_to_euler
+from core.geometry.rotation import ARCMIN, euler_to_matrix, matrix_to_euler
 from core.stats import (
     attitude_errors_arcmin,
     attitude_report,
     attitude_table,
     format_attitude_table,
 )
+from core.system_a import beams as beams_mod
 
 #: the paper's limits (seed 000 §4): max |error| per axis and 1σ, arcminutes
 LIMITS_MAX = {"pitch": 3.0, "yaw": 1.5, "roll": 1.5}
@@ -111,7 +111,7 @@ def run_demo(args) -> int:
         "pass": bool(ok), "seconds": time.perf_counter() - t0,
         "arcmin_per_rad": ARCMIN,
     })
-    from core.fileio import write_json
+    from core.io.fileio import write_json
     write_json(out / "summary.json", summary)
     session = ""
     if not getattr(args, "no_session", False):

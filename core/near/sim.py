@@ -24,9 +24,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import erf
 
-from core.camera import PinholeCamera, camera_from_fov, project
-from core.pnp import PlanarTarget, ring_target
-from core.rotation import euler_to_matrix
+from core.geometry.camera import PinholeCamera, camera_from_fov, project
+from core.geometry.rotation import euler_to_matrix
+from core.near.pnp import PlanarTarget, ring_target
 
 IMAGE_SIZE = (1280, 720)
 HFOV_DEG = 50.0

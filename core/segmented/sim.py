@@ -1,11 +1,11 @@
 """Simulated full approach of System B: 35 m → 1 m through the hand-over at 5 m.
 
 The rig (one measuring frame, the area camera's: ``x`` right, ``y`` down, ``z`` along
-the optical axes, mm): the area camera of :mod:`core.sim_near` at the origin, the
+the optical axes, mm): the area camera of :mod:`core.near.sim` at the origin, the
 middle of the far segment's baseline, and the far segment's four line cameras as
-:func:`core.sim_far.make_rig` builds them (baseline 1.2 m, ``1L``/``2L`` horizontal
+:func:`core.far.sim.make_rig` builds them (baseline 1.2 m, ``1L``/``2L`` horizontal
 angle, ``1R``/``2R`` vertical angle, mounting errors, their own intrinsics).  The far
-segment is calibrated as the paper does it (:func:`core.linecal.calibrate_rig` on 109
+segment is calibrated as the paper does it (:func:`core.far.linecal.calibrate_rig` on 109
 surveyed points, total station ``2 mm + 2 ppm``), and the approach is located with the
 *calibrated* rig, so its errors include the calibration's.
 
@@ -13,10 +13,10 @@ The target: outer ring 4 LEDs ``O1..O4`` on 440 mm (at 45°, 135°, … so they 
 between the inner LEDs), inner ring ``I1..I4`` on 280 mm, tilt sensor at the centre.
 
 Both segments are simulated as if both rings were always lit (the tracker's ring
-commands are applied afterwards, see :func:`core.tracker.track`): the line cameras at
+commands are applied afterwards, see :func:`core.segmented.tracker.track`): the line cameras at
 ``line_rate_hz`` with one outer LED lit per frame in the far segment's strobe pattern
-(``core.sim_far.STROBE_PATTERN``, a dark slot per cycle; the LEDs are told apart by
-``core.strobe.identify`` from the frame counter), Gaussian peak noise
+(``core.far.sim.STROBE_PATTERN``, a dark slot per cycle; the LEDs are told apart by
+``core.far.strobe.identify`` from the frame counter), Gaussian peak noise
 ``line_sigma_px`` (raw line signals are not rendered: 10⁵ frames × 4 × 2048 px would
 dominate the run); the area camera at ``rate_hz`` with centroid noise
 ``centroid_sigma_px``.  LEDs outside a sensor give NaN.
@@ -28,13 +28,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from core.camera import PinholeCamera
-from core.linecal import calibrate_rig
-from core.linecam import LineRig, locate
-from core.pnp import PlanarTarget, ring_target
-from core.rotation import euler_to_matrix
-from core.sim_far import STROBE_PATTERN, FarConfig, make_rig, sample_points, survey
-from core.sim_near import INNER_NAMES, INNER_RING_MM, near_camera
+from core.far.linecal import calibrate_rig
+from core.far.linecam import LineRig, locate
+from core.far.sim import STROBE_PATTERN, FarConfig, make_rig, sample_points, survey
+from core.geometry.camera import PinholeCamera
+from core.geometry.rotation import euler_to_matrix
+from core.near.pnp import PlanarTarget, ring_target
+from core.near.sim import INNER_NAMES, INNER_RING_MM, near_camera
 
 OUTER_RING_MM = 440.0
 OUTER_NAMES = ("O1", "O2", "O3", "O4")
@@ -79,7 +79,7 @@ class SegmentedSimulation:
 
 
 def calibrated_line_rig(rng, line_sigma_px: float, cfg: FarConfig | None = None):
-    """The far segment's rig (:func:`core.sim_far.make_rig`) and its calibration from
+    """The far segment's rig (:func:`core.far.sim.make_rig`) and its calibration from
     ``cfg.n_calibration`` surveyed points seen with ``line_sigma_px`` peak noise."""
     cfg = FarConfig() if cfg is None else cfg
     rig = make_rig(rng, cfg)
@@ -113,7 +113,7 @@ def approach(time, duration_s: float, start_mm: float = 35000.0, end_mm: float =
 
 
 def _project_or_nan(camera: PinholeCamera, R, t, P):
-    from core.camera import normalized_to_pixels
+    from core.geometry.camera import normalized_to_pixels
     xc = np.einsum("fij,nj->fni", R, P) + t[:, None, :]
     z = xc[..., 2]
     with np.errstate(all="ignore"):
@@ -168,10 +168,10 @@ def simulate_segmented(seed: int = 0, duration_s: float = 80.0, rate_hz: float =
 def far_led_series(rig: LineRig, counter, time, U, sigma_px: float, n_leds: int = 4,
                    pattern=STROBE_PATTERN):
     """Per outer LED ``(time, position, variance)`` from strobed line-camera frames: the
-    LED of each frame from its counter (:func:`core.strobe.identify`), its position by
-    :func:`core.linecam.locate`, its per-axis variance by linearisation."""
-    from core.strobe import identify
-    from core.tracker import far_point_covariance
+    LED of each frame from its counter (:func:`core.far.strobe.identify`), its position by
+    :func:`core.far.linecam.locate`, its per-axis variance by linearisation."""
+    from core.far.strobe import identify
+    from core.segmented.tracker import far_point_covariance
 
     lit = np.any(np.isfinite(U), axis=1)
     led = identify(counter, lit, pattern).led
@@ -186,8 +186,8 @@ def far_led_series(rig: LineRig, counter, time, U, sigma_px: float, n_leds: int 
 def streams_from_simulation(sim: SegmentedSimulation, sigma_px: float | None = None):
     """Both segments' measurements on the tracker's clock (:class:`SegmentStreams`):
     far = ``locate`` + strobe alignment + absolute orientation; near = planar P4P."""
-    from core.pnp import solve_planar_pose
-    from core.tracker import SegmentStreams, far_streams
+    from core.near.pnp import solve_planar_pose
+    from core.segmented.tracker import SegmentStreams, far_streams
 
     series = far_led_series(sim.rig, sim.line_counter, sim.line_time, sim.line_u,
                             sim.line_sigma_px)

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from core.errors import InputError
+from core.io.errors import InputError
 
 
 def undistort(uv, k1: float, center) -> np.ndarray:

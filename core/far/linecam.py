@@ -35,8 +35,8 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from core.errors import InputError
-from core.rotation import euler_to_matrix, matrix_to_euler
+from core.geometry.rotation import euler_to_matrix, matrix_to_euler
+from core.io.errors import InputError
 
 # --------------------------------------------------------------------------- intrinsics
 
@@ -102,7 +102,7 @@ class LineIntrinsics:
 
 def intrinsics_from_dict(name: str, d: Mapping[str, Any], file: str = "") -> LineIntrinsics:
     """Parse one ``cameras.<name>`` entry of ``INTRINSICS.json`` (or ``RIG.json``)."""
-    from core.fileio import json_get
+    from core.io.fileio import json_get
     where = f"cameras.{name}"
     f = json_get(d, "f_px", file, "number", where=where)
     u0 = json_get(d, "u0", file, "number", where=where)
@@ -174,7 +174,7 @@ class LineCamera(LineIntrinsics):
 
 def camera_from_dict(name: str, d: Mapping[str, Any], file: str = "") -> LineCamera:
     """Parse one ``cameras.<name>`` entry of ``RIG.json``."""
-    from core.fileio import json_get
+    from core.io.fileio import json_get
     intr = intrinsics_from_dict(name, d, file)
     where = f"cameras.{name}"
     R = json_get(d, "R", file, "array", shape=(3, 3), where=where)

@@ -21,8 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from core.errors import InputError
-from core.fileio import read_table
+from core.io.errors import InputError
+from core.io.fileio import read_table
 from core.stats import AXES, AxisStats, attitude_errors_arcmin, attitude_table, wrap_angle
 
 

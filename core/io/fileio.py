@@ -6,7 +6,7 @@ unknown columns ignored), numbers as plain decimals.  Output CSV carries at leas
 9 significant digits (we write 12).  Every file is written to a temporary name in
 the same directory and renamed, so a failed command never leaves a partial file.
 
-Every problem is raised as :class:`core.errors.InputError` naming the file and,
+Every problem is raised as :class:`core.io.errors.InputError` naming the file and,
 where it applies, the line.
 """
 
@@ -25,7 +25,7 @@ from typing import Any, Iterable, Iterator, Mapping, Sequence
 
 import numpy as np
 
-from core.errors import InputError
+from core.io.errors import InputError
 
 #: significant digits written for floats in CSV and JSON output
 DIGITS = 12

@@ -17,7 +17,7 @@ What is simulated (:func:`simulate_far` → :class:`FarSimulation`, plain arrays
 * 109 calibration points over 5–35 m inside every camera's field;
 * verification points: the paper's three of Table 2 plus random ones;
 * their observations ``u``: each one a raw line signal (pixel-integrated Gaussian
-  LED image, shot and read noise, 12 bit) located with :func:`core.peaks.find_peaks`;
+  LED image, shot and read noise, 12 bit) located with :func:`core.far.peaks.find_peaks`;
 * a track: the target's four outer LEDs (440 mm ring) strobed one per frame in the
   phase pattern ``(0, 1, 2, 3, dark)`` while the target approaches from 34 m to
   6 m; LED 2 is occluded for a while; raw signals ``(frames, 2048)`` per camera.
@@ -34,11 +34,11 @@ from typing import Any
 
 import numpy as np
 
-from core.fileio import atomic_write, write_json, write_table
-from core.linecam import LineIntrinsics, LineRig
-from core.peaks import find_peaks, simulate_lines
-from core.rotation import rotvec_to_matrix
-from core.survey import format_gsi
+from core.far.linecam import LineIntrinsics, LineRig
+from core.far.peaks import find_peaks, simulate_lines
+from core.far.survey import format_gsi
+from core.geometry.rotation import rotvec_to_matrix
+from core.io.fileio import atomic_write, write_json, write_table
 
 NAMES = ("1L", "1R", "2L", "2R")
 #: the paper's verification points, Table 2 (mm)

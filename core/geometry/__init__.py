@@ -1,0 +1,1 @@
+"""Geometry shared by both systems: rotations, homographies, distortion, the pinhole camera, absolute orientation."""
