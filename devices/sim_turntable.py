@@ -1,0 +1,223 @@
+"""Simulated three-axis turntable controller on a pseudo-terminal (``os.openpty``).
+
+Speaks :mod:`devices.turntable_protocol`: answers ``$POLL`` with one ``$ANG``
+reply, ``$STRM,<rate>`` with ``$ACK`` and then a reply every ``1/rate`` s on its
+own clock (sample ``k`` latched at ``epoch + k/rate``); anything else gets
+``$ERR``.  The angles are the sweep's table angles (``sweep.table(t)``, rad; by
+default :class:`devices.scene_beams.Sweep`, the attitude sweep the wall-camera
+twins render) plus read-out noise (``noise_arcsec``), rounded to 1e-5° by the
+protocol.  The controller clock is the host clock (``clock_offset_s = 0``: a
+controller synchronised by PTP, as the simulated line boards are) or runs
+``clock_offset_s`` behind it.
+
+The driver opens the slave side like any serial port; with ``link_dir`` its path
+is a symbolic link there (as ``/dev/serial/by-id`` links are), so the port can
+vanish and come back under the same name.  Faults (:meth:`inject`): ``silent``
+(no reply for n s), ``garbage`` (n random bytes before the next reply),
+``checksum`` (the next n angle replies with a wrong check), ``unplug`` (port gone
+for n s: pty closed, link removed; then a new pty behind the same link).
+``stats`` counts what was sent and spoiled, so tests compare the driver's counts
+with the truth exactly.
+"""
+
+from __future__ import annotations
+
+import collections
+import os
+import select
+import threading
+import time
+import tty
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+from devices import turntable_protocol as P
+
+DEG = np.pi / 180.0
+
+
+class FakeTurntable:
+    def __init__(self, sweep=None, *, noise_arcsec: float = 0.0, clock_offset_s: float = 0.0,
+                 link_dir: str | os.PathLike | None = None, epoch: float | None = None,
+                 seed: int = 0, name: str = "ttyTURN0"):
+        if sweep is None:
+            from devices.scene_beams import Sweep
+            sweep = Sweep()
+        self.sweep = sweep
+        self.noise = noise_arcsec
+        self.clock_offset_s = clock_offset_s
+        self.epoch = time.time() if epoch is None else epoch
+        self.link = None if link_dir is None else Path(link_dir) / name
+        self.rng = np.random.default_rng(seed + 91)
+        self.stats: Counter[str] = Counter()
+        self._faults: collections.deque = collections.deque()
+        self._lock = threading.Lock()
+        self._master = self._slave = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.slave_name = ""
+        self.counter = 0
+        self.rate = 0
+
+    @property
+    def path(self) -> str:
+        return str(self.link) if self.link is not None else self.slave_name
+
+    def start(self) -> "FakeTurntable":
+        self._plug()
+        self._thread = threading.Thread(target=self._serve, name="fake-turntable", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(2.0)
+        self._unplug_now()
+
+    def __enter__(self) -> "FakeTurntable":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def inject(self, kind: str, n: float = 1) -> None:
+        if kind not in ("silent", "garbage", "checksum", "unplug"):
+            raise ValueError(f"unknown fault {kind!r}")
+        with self._lock:
+            self._faults.append((kind, n))
+
+    def angles_deg(self, t: float) -> np.ndarray:
+        """The controller's read-out at host time ``t`` (deg): sweep + read-out noise."""
+        a = np.asarray(self.sweep.table(np.asarray(t)), float) / DEG
+        if self.noise > 0:
+            a = a + self.rng.normal(0.0, self.noise / 3600.0, 3)
+        return a
+
+    # ------------------------------------------------------------------ pty
+    def _plug(self) -> None:
+        master, slave = os.openpty()
+        tty.setraw(slave)
+        self._master, self._slave = master, slave
+        self.slave_name = os.ttyname(slave)
+        if self.link is not None:
+            tmp = self.link.with_suffix(".tmp")
+            if tmp.is_symlink() or tmp.exists():
+                tmp.unlink()
+            os.symlink(self.slave_name, tmp)
+            os.replace(tmp, self.link)
+
+    def _unplug_now(self) -> None:
+        if self.link is not None and self.link.is_symlink():
+            self.link.unlink()
+        for fd in (self._master, self._slave):
+            if fd is not None:
+                try:
+                    os.close(fd)
+                except OSError:
+                    pass
+        self._master = self._slave = None
+
+    # ------------------------------------------------------------------ serving
+    def _reply(self, t: float) -> bytes:
+        a = self.angles_deg(t)
+        rep = P.angle_reply(self.counter, t - self.clock_offset_s, *a)
+        self.counter += 1
+        self.stats["angle_replies"] += 1
+        return rep
+
+    def _answer(self, m: P.Message, now: float) -> bytes:
+        if m.kind == "POLL" and not m.fields:
+            return self._reply(now)
+        if m.kind == "STRM" and len(m.fields) == 1:
+            try:
+                rate = int(m.fields[0])
+            except ValueError:
+                rate = -1
+            if not 0 <= rate <= P.MAX_RATE_HZ:
+                self.stats["bad_requests"] += 1
+                return P.error_reply(P.ERR_ARGUMENT, "rate 0-1000 Hz")
+            self.rate = rate
+            self._k_next = int(np.floor((now - self.epoch) * rate)) + 1 if rate else 0
+            return P.ack_reply("STRM", rate)
+        self.stats["bad_requests"] += 1
+        return P.error_reply(P.ERR_UNKNOWN, "unknown command")
+
+    def _serve(self) -> None:
+        parser = P.Parser()
+        silent_until = down_until = 0.0
+        garbage = bad = 0
+        self._k_next = 0
+        while not self._stop.is_set():
+            now = time.time()
+            with self._lock:
+                faults = list(self._faults)
+                self._faults.clear()
+            for kind, n in faults:
+                if kind == "silent":
+                    silent_until = now + n
+                elif kind == "garbage":
+                    garbage += int(n)
+                elif kind == "checksum":
+                    bad += int(n)
+                elif kind == "unplug":
+                    self.stats["unplugged"] += 1
+                    self._unplug_now()
+                    down_until = now + n
+                    self.rate = 0                 # a power cycle: streaming stops
+            if self._master is None:
+                if now >= down_until:
+                    self._plug()
+                    parser = P.Parser()
+                else:
+                    time.sleep(0.005)
+                continue
+            wait = 0.02
+            if self.rate:
+                wait = max(0.0, min(wait, self.epoch + self._k_next / self.rate - time.time()))
+            r, _, _ = select.select([self._master], [], [], wait)
+            replies: list[bytes] = []
+            if r:
+                try:
+                    data = os.read(self._master, 4096)
+                except OSError:
+                    data = b""
+                for m in parser.feed(data):
+                    replies.append(self._answer(m, time.time()))
+                if parser.stats["checksum_error"]:
+                    self.stats["bad_requests"] += parser.stats["checksum_error"]
+                    parser.stats["checksum_error"] = 0
+                    replies.append(P.error_reply(P.ERR_CHECKSUM, "bad checksum"))
+            if self.rate:
+                now = time.time()
+                k_now = int(np.floor((now - self.epoch) * self.rate))
+                if k_now >= self._k_next:
+                    # a controller that fell behind (a loaded host) sends the latest sample;
+                    # the skipped ones are not replies, so no counter gap results
+                    self._k_next = k_now + 1
+                    replies.append(self._reply(self.epoch + k_now / self.rate))
+            for rep in replies:
+                if time.time() < silent_until:
+                    self.stats["ignored"] += 1
+                    if rep.startswith(b"$ANG"):
+                        self.stats["ignored_angle_replies"] += 1
+                    continue
+                if bad and rep.startswith(b"$ANG"):
+                    bad -= 1
+                    c = int(rep[-4:-2], 16) ^ 0x01
+                    rep = rep[:-4] + f"{c:02X}".encode() + b"\r\n"
+                    self.stats["bad_checksum_sent"] += 1
+                else:
+                    self.stats["sent"] += 1
+                if garbage:
+                    g = self.rng.integers(0x20, 0x7F, garbage, dtype=np.uint8)
+                    g[g == ord("$")] = ord("#")       # line noise: a line of its own, so
+                    rep = g.tobytes() + b"\r\n" + rep  # the reply after it stays intact
+                    self.stats["garbage_bytes"] += garbage + 2
+                    garbage = 0
+                try:
+                    os.write(self._master, rep)
+                except OSError:
+                    self.stats["write_errors"] += 1
