@@ -165,23 +165,18 @@ def make_docs(out_dir=ROOT / "docs" / "img", seed=0, sigma=0.03):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from core.segmented.tracker import SegmentStreams, track
+    from core.segmented.chain import track
 
     out_dir.mkdir(parents=True, exist_ok=True)
     sim = simulate_near(seed, n_images=0, centroid_sigma_px=sigma)
     res = solve_planar_pose(sim.camera, sim.target, sim.uv, sigma_px=sigma, track=True)
     Rc, tc = opencv_loop(sim.camera, sim.target, sim.uv)
-    # the filtered output, per distance block (as `posemeter track` runs it)
+    # the filtered output, per distance block (the chain of `posemeter track`)
     fR = np.full_like(res.R, np.nan)
     ft = np.full_like(res.t, np.nan)
     for d in np.unique(sim.distance_mm):
         m = sim.distance_mm == d
-        N = int(m.sum())
-        nv = np.diagonal(res.cov[m], axis1=1, axis2=2)
-        nv = np.concatenate([nv[:, 3:], nv[:, :3]], 1)
-        nan3 = np.full((N, 3), np.nan)
-        tr = track(SegmentStreams(sim.time[m], nan3, nan3, np.full((N, 6), np.nan),
-                                  res.t[m], res.euler[m], nv), start_outer=False)
+        tr = track(sim.time[m], sim.camera, sim.target, sim.uv[m], sigma_px=sigma)
         fR[m], ft[m] = euler_to_matrix(tr.euler), tr.position
     rows = _per_distance_table(sim, res, Rc, tc, res.linear_R, res.linear_t, (fR, ft))
     lines = ["| distance | method | pitch RMS/° | pitch max/° | roll RMS/° | roll max/° | "

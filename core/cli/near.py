@@ -541,14 +541,14 @@ def _add_track(p: argparse.ArgumentParser) -> None:
                    help="print errors against a truth file t,X,Y,Z,pitch,yaw,roll per segment")
 
 
-def _far_led_series(rig, path, frames_path, outer, sigma):
-    """Per outer LED (time, position, variance) from ``far_obs.csv``
-    (``id,camera,u,t,counter``): the LED of each line frame from its counter and the
-    strobe pattern, its position by ``locate``.  ``far_frames.csv`` (``counter,t``, every
+def _line_frames(rig, path, frames_path):
+    """The line-camera frames (:class:`core.segmented.chain.LineFrames`) from
+    ``far_obs.csv`` (``id,camera,u,t,counter``): the LED of each line frame from its
+    counter and the strobe pattern.  ``far_frames.csv`` (``counter,t``, every
     received frame, lit or dark) tells dark frames from dropped ones; without it the
     counters are taken as contiguous."""
     from core.far.linecam import observation_matrix
-    from core.segmented.sim import far_led_series
+    from core.segmented.chain import LineFrames
 
     tab = read_table(path, ["id", "camera", "u", "t", "counter"], numeric=["u", "t", "counter"],
                      integer=["counter"])
@@ -579,22 +579,16 @@ def _far_led_series(rig, path, frames_path, outer, sigma):
                          str(path))
     U_all = np.full((len(all_c), U.shape[1]), np.nan)
     U_all[pos] = U
-    return far_led_series(rig, all_c, all_t, U_all, sigma, n_leds=len(outer.names))
+    return LineFrames.from_counter(all_c, all_t, U_all)
 
 
 def _run_track(args: argparse.Namespace) -> int:
     from core.far.linecam import rig_from_dict
     from core.geometry.camera import load_camera
     from core.io.fileio import read_json
-    from core.near.pnp import load_target, solve_planar_pose
-    from core.segmented.tracker import (
-        QUALITY_NAMES,
-        SEGMENT_NAMES,
-        SegmentStreams,
-        TrackerConfig,
-        far_streams,
-        track,
-    )
+    from core.near.pnp import load_target
+    from core.segmented.chain import track
+    from core.segmented.tracker import QUALITY_NAMES, SEGMENT_NAMES, TrackerConfig
 
     d = Path(args.session)
     if not (args.band >= 0 and args.handover > args.band and args.confirm >= 1):
@@ -610,25 +604,16 @@ def _run_track(args: argparse.Namespace) -> int:
     if times is None or np.any(np.diff(times) <= 0):
         raise InputError("obs.csv needs a t column (s) increasing with the frame number",
                          str(d / "obs.csv"))
-    has_far = (d / "rig.json").exists() or (d / "far_obs.csv").exists()
-    if has_far:
+    far = {}
+    if (d / "rig.json").exists() or (d / "far_obs.csv").exists():
         rig = rig_from_dict(read_json(d / "rig.json"), str(d / "rig.json"))
-        outer = load_target(d / "outer.json")
-        series = _far_led_series(rig, d / "far_obs.csv", d / "far_frames.csv", outer,
-                                 args.line_sigma)
-        ft, fe, fv = far_streams(times, [s[0] for s in series], [s[1] for s in series],
-                                 [s[2] for s in series], outer.points)
-    else:  # a near-only session (as 'simulate near' writes it)
-        ft = fe = np.full((len(times), 3), np.nan)
-        fv = np.full((len(times), 6), np.nan)
-    res = solve_planar_pose(camera, inner, uv, sigma_px=args.sigma, track=True)
-    nv = np.diagonal(res.cov, axis1=1, axis2=2)
-    nv = np.concatenate([nv[:, 3:], nv[:, :3]], 1)
-    streams = SegmentStreams(times, ft, fe, fv, res.t, res.euler, nv)
+        far = {"rig": rig, "outer": load_target(d / "outer.json"),
+               "line": _line_frames(rig, d / "far_obs.csv", d / "far_frames.csv")}
+    # else a near-only session (as 'simulate near' writes it)
     cfg = TrackerConfig(handover_mm=args.handover, band_mm=args.band, confirm=args.confirm,
                         filter=not args.no_filter)
-    tr = track(streams, cfg, simulate_rings=not args.recorded and has_far,
-               start_outer=has_far)
+    tr = track(times, camera, inner, uv, sigma_px=args.sigma, line_sigma_px=args.line_sigma,
+               config=cfg, recorded=args.recorded, **far)
     if np.all(tr.quality == 2):
         raise InputError("neither segment measured the target in any sample; far_obs.csv "
                          "and obs.csv hold no solvable sample", str(d))

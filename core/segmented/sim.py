@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from core.far.linecal import calibrate_rig
-from core.far.linecam import LineRig, locate
+from core.far.linecam import LineRig
 from core.far.sim import STROBE_PATTERN, FarConfig, make_rig, sample_points, survey
 from core.geometry.camera import PinholeCamera
 from core.geometry.rotation import euler_to_matrix
@@ -165,37 +165,23 @@ def simulate_segmented(seed: int = 0, duration_s: float = 80.0, rate_hz: float =
                                float(line_sigma_px), tilt_time, tilt, off)
 
 
-def far_led_series(rig: LineRig, counter, time, U, sigma_px: float, n_leds: int = 4,
-                   pattern=STROBE_PATTERN):
-    """Per outer LED ``(time, position, variance)`` from strobed line-camera frames: the
-    LED of each frame from its counter (:func:`core.far.strobe.identify`), its position by
-    :func:`core.far.linecam.locate`, its per-axis variance by linearisation."""
-    from core.far.strobe import identify
-    from core.segmented.tracker import far_point_covariance
+def line_frames(sim: SegmentedSimulation):
+    """The simulation's line-camera frames as the chain takes them
+    (:class:`core.segmented.chain.LineFrames`), the LED of each frame told from its
+    counter and the strobe pattern."""
+    from core.segmented.chain import LineFrames
 
-    lit = np.any(np.isfinite(U), axis=1)
-    led = identify(counter, lit, pattern).led
-    use = led >= 0
-    with np.errstate(invalid="ignore"):
-        loc = locate(rig, U[use])
-    var = np.diagonal(far_point_covariance(rig, loc.points, sigma_px), axis1=1, axis2=2)
-    t, li = np.asarray(time, float)[use], led[use]
-    return [(t[li == k], loc.points[li == k], var[li == k]) for k in range(n_leds)]
+    return LineFrames.from_counter(sim.line_counter, sim.line_time, sim.line_u, STROBE_PATTERN)
 
 
 def streams_from_simulation(sim: SegmentedSimulation, sigma_px: float | None = None):
     """Both segments' measurements on the tracker's clock (:class:`SegmentStreams`):
-    far = ``locate`` + strobe alignment + absolute orientation; near = planar P4P."""
-    from core.near.pnp import solve_planar_pose
-    from core.segmented.tracker import SegmentStreams, far_streams
+    far = ``locate`` + strobe alignment + absolute orientation; near = planar P4P
+    (:func:`core.segmented.chain.segment_streams`)."""
+    from core.segmented.chain import segment_streams
 
-    series = far_led_series(sim.rig, sim.line_counter, sim.line_time, sim.line_u,
-                            sim.line_sigma_px)
-    ft, fe, fv = far_streams(sim.time, [a for a, _, _ in series], [b for _, b, _ in series],
-                             [v for _, _, v in series], sim.outer.points)
     sig = sim.centroid_sigma_px if sigma_px is None else sigma_px
-    res = solve_planar_pose(sim.camera, sim.inner, sim.near_uv, sigma_px=max(sig, 1e-3),
-                            track=True)
-    nv = np.diagonal(res.cov, axis1=1, axis2=2)
-    nv = np.concatenate([nv[:, 3:], nv[:, :3]], 1)
-    return SegmentStreams(sim.time, ft, fe, fv, res.t, res.euler, nv)
+    streams, _ = segment_streams(sim.time, sim.camera, sim.inner, sim.near_uv, sigma_px=sig,
+                                 rig=sim.rig, line=line_frames(sim), outer=sim.outer,
+                                 line_sigma_px=sim.line_sigma_px)
+    return streams

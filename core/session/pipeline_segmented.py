@@ -17,9 +17,7 @@ Session content (``docs/session_format.md``, "kind segmented"):
   (ok/coast/lost), ``sd_*``; ``reference/pose`` the truth (simulations),
   ``reference/pose_tilt`` the tilt sensor (pitch, roll).
 
-The pipeline is the chain of ``posemeter track`` from the public System B functions:
-``locate`` + ``far_point_covariance`` + ``far_streams`` (far segment),
-``solve_planar_pose`` (near segment), ``track`` (hand-over and filter).  The
+The pipeline is the chain of ``posemeter track``, :func:`core.segmented.chain.track`.  The
 segment's owners may register a pipeline of their own for this kind, which then
 replaces this one.
 """
@@ -31,20 +29,14 @@ from typing import Mapping
 
 import numpy as np
 
-from core.far.linecam import locate, rig_from_dict
+from core.far.linecam import rig_from_dict
 from core.geometry.camera import PinholeCamera
 from core.io.errors import InputError
 from core.io.fileio import json_get
-from core.near.pnp import PlanarTarget, solve_planar_pose
-from core.segmented.tracker import (
-    QUALITY_NAMES,
-    SEGMENT_NAMES,
-    SegmentStreams,
-    TrackerConfig,
-    far_point_covariance,
-    far_streams,
-    track,
-)
+from core.near.pnp import PlanarTarget
+from core.segmented.chain import LineFrames
+from core.segmented.chain import track as chain_track
+from core.segmented.tracker import QUALITY_NAMES, SEGMENT_NAMES, TrackerConfig
 from core.session.record import record_simulation
 from core.session.replay import register_pipeline
 
@@ -87,24 +79,14 @@ def segmented_pipeline(streams, calibrations, config):
     inner = target_from_record(calibrations["inner_target"])
     outer = target_from_record(calibrations["outer_target"])
     lp, ac = streams["line_peaks"], streams["area_camera"]
-    time = np.asarray(ac["t"], float)
-    with np.errstate(invalid="ignore"):
-        loc = locate(rig, np.asarray(lp["u"], float))
-    var = np.diagonal(far_point_covariance(rig, loc.points, float(config["line_sigma_px"])),
-                      axis1=1, axis2=2)
-    led = np.asarray(lp["led"])
-    lt = np.asarray(lp["t"], float)
-    ks = range(len(outer.names))
-    ft, fe, fv = far_streams(time, [lt[led == k] for k in ks], [loc.points[led == k] for k in ks],
-                             [var[led == k] for k in ks], outer.points)
     uv = np.stack([np.asarray(ac["u"], float), np.asarray(ac["v"], float)], -1)
-    res = solve_planar_pose(cam, inner, uv, sigma_px=max(float(config["centroid_sigma_px"]), 1e-3),
-                            track=True)
-    nv = np.diagonal(res.cov, axis1=1, axis2=2)
-    nv = np.concatenate([nv[:, 3:], nv[:, :3]], 1)
-    tr = track(SegmentStreams(time, ft, fe, fv, res.t, res.euler, nv),
-               _tracker_config(config.get("tracker", {})),
-               simulate_rings=bool(config.get("simulate_rings", True)), start_outer=True)
+    line = LineFrames(np.asarray(lp["t"], float), np.asarray(lp["u"], float),
+                      np.asarray(lp["led"]))
+    tr = chain_track(np.asarray(ac["t"], float), cam, inner, uv,
+                     sigma_px=float(config["centroid_sigma_px"]), rig=rig, line=line,
+                     outer=outer, line_sigma_px=float(config["line_sigma_px"]),
+                     config=_tracker_config(config.get("tracker", {})),
+                     recorded=not bool(config.get("simulate_rings", True)))
     out = {"t": tr.time, "X": tr.position[:, 0], "Y": tr.position[:, 1], "Z": tr.position[:, 2],
            "pitch": tr.euler[:, 0], "yaw": tr.euler[:, 1], "roll": tr.euler[:, 2],
            "segment": np.array(SEGMENT_NAMES)[tr.segment],
