@@ -37,8 +37,9 @@ def _add(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seconds", type=float, default=5.0, help="acquisition time (s, default 5)")
     p.add_argument("-o", "--output", required=True, help="output directory (created if needed)")
     p.add_argument("--no-record", action="store_true", help="do not write session.h5")
-    p.add_argument("--image-every", type=int, default=6,
-                   help="record every K-th area-camera image (default 6: 10 of 60 fps)")
+    p.add_argument("--image-every", type=int, default=None,
+                   help="record every K-th camera image (default 6: 10 of 60 fps; on a System A "
+                        "rig 100: one wall image pair per second at 100 fps)")
     p.add_argument("--line-every", type=int, default=1,
                    help="record every K-th raw line (default 1: all)")
 
@@ -195,9 +196,11 @@ def _run(args: argparse.Namespace) -> int:
 
     if not (args.seconds > 0):
         raise InputError(f"--seconds must be positive, got {args.seconds}")
-    if args.image_every < 1 or args.line_every < 1:
+    if (args.image_every is not None and args.image_every < 1) or args.line_every < 1:
         raise InputError("--image-every and --line-every must be at least 1")
     cfg = load_rig(args.rig)
+    if args.image_every is None:
+        args.image_every = 100 if cfg.raw.get("beams") else 6
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
     session = out / "session.h5"
@@ -207,13 +210,16 @@ def _run(args: argparse.Namespace) -> int:
         from core.session import SessionRecorder
         if tmp.exists():
             tmp.unlink()
-        rec = SessionRecorder(tmp, "acquisition", config=cfg.raw,
+        beams = cfg.raw.get("beams")
+        kind, config = ("beams", {"rig": beams, "method": beams.get("method", "optimal"),
+                                  "acquisition": cfg.raw}) if beams else ("acquisition", cfg.raw)
+        rec = SessionRecorder(tmp, kind, config=config,
                               title=f"acquisition on {cfg.name}",
                               provenance={"command": " ".join(sys.argv)})
     lat = _Latency()
     far_errors: list = []
     near_errors: list = []
-    far = near = None
+    far = near = beams_live = None
     sink = None
     status = "failed"
     try:
@@ -232,6 +238,9 @@ def _run(args: argparse.Namespace) -> int:
             far = _far_pipeline(rig, eng, sink, far_errors)
             near = _near_pipeline(rig, eng, sink, near_errors,
                                   [d.name for d in rig.devices if d.KIND == "tilt"])
+            if cfg.raw.get("beams"):
+                from devices.rig_beams import BeamsLive
+                beams_live = BeamsLive(rig, eng, sink, rig.calibration_records())
             _run_engine(eng, args.seconds)
             if sink is not None:
                 sink.close()
@@ -255,6 +264,7 @@ def _run(args: argparse.Namespace) -> int:
                "latency": lat.summary(),
                "far": _far_summary(far, far_errors),
                "near": _near_summary(near, near_errors),
+               "beams": beams_live.summary() if beams_live is not None else None,
                "recorder": dict(sink.stats) if sink is not None else None,
                "errors": [{"device": e.device, "kind": e.kind, "message": e.message}
                           for e in events[:200]],

@@ -33,6 +33,7 @@ from devices.areacam import AreaCamera, ReplayCamera, SimAreaCamera
 from devices.base import Device
 from devices.linecam_board import LineBoard
 from devices.tiltsensor import TiltSensor
+from devices.turntable import Turntable
 
 
 def _resources() -> Path:
@@ -47,7 +48,8 @@ def _resources() -> Path:
 RESOURCES = _resources()
 DEFAULT_RIG = RESOURCES / "rig_simulated.json"
 DRIVERS = {"linecam": LineBoard, "tilt": TiltSensor, "areacam": AreaCamera,
-           "replay": ReplayCamera}
+           "replay": ReplayCamera, "wallcam": AreaCamera, "turntable": Turntable}
+SYSTEM_A_RIG = RESOURCES / "rig_system_a.json"
 ENGINE_KEYS = {"buffer_frames": int, "sync": list, "nearest": list, "align_window_s": float,
                "nearest_tol_s": float, "read_timeout": float, "retry_min_s": float,
                "retry_max_s": float, "stop_timeout": float}
@@ -111,6 +113,11 @@ def load_rig(path: str | Path | None = None) -> RigConfig:
         try:
             if sim and typ == "areacam":
                 SimAreaCamera(name, **{k: v for k, v in params.items() if k != "source"})
+            elif sim and typ == "wallcam":
+                from devices.params import Params
+                from devices.wallcam import SimWallCamera
+                Params(SimWallCamera.PARAMS, {k: v for k, v in params.items() if k != "source"},
+                       where=name)
             elif sim:
                 DRIVERS[typ](name, **{k: v for k, v in params.items() if k != "url"})
             else:
@@ -144,10 +151,14 @@ def load_rig(path: str | Path | None = None) -> RigConfig:
     sim = obj.get("simulation") or {}
     if not isinstance(sim, dict):
         raise InputError("'simulation' must be an object", sp)
-    if sim.get("scene", "simple") not in ("core", "simple"):
+    if sim.get("scene", "simple") not in ("core", "simple", "beams"):
         raise InputError(f"simulation.scene = {sim.get('scene')!r}; \"core\" (the core's "
-                         "System B simulator) or \"simple\" is needed", sp)
-    for k in ("seed", "start_s"):
+                         "System B simulator), \"beams\" (System A) or \"simple\" is needed",
+                         sp)
+    if "beams" in obj:
+        from devices.rig_beams import check_beams_section
+        cals.update(check_beams_section(obj["beams"], path, devs))
+    for k in ("seed", "start_s", "hold_s"):
         v = sim.get(k, 0)
         if isinstance(v, bool) or not isinstance(v, (int, float)) or v < 0:
             raise InputError(f"simulation.{k} must be a number >= 0, got {v!r}", sp)
@@ -168,8 +179,10 @@ class Rig:
         if scene is None:
             from devices.scene_core import make_scene
             sim = cfg.simulation
+            extra = {"hold_s": float(sim.get("hold_s", 0.0))} if sim.get("scene") == "beams" \
+                else {}
             scene = make_scene(sim.get("scene", "simple"), seed=int(sim.get("seed", 0)),
-                               t0=self.epoch - float(sim.get("start_s", 0.0)))
+                               t0=self.epoch - float(sim.get("start_s", 0.0)), **extra)
         self.scene = scene
         self.twins: list = []
         self.devices: list[Device] = []
@@ -225,8 +238,21 @@ class Rig:
                                       ).start()
                 self.twins.append(ft)
                 urls[d.name] = ft.path
+        from devices.rig_beams import start_beams_twins
+        start_beams_twins(self, urls, seed)
         for d in self.cfg.devices:
             params = dict(d.params)
+            if d.sim and d.type == "wallcam":
+                from devices.wallcam import SimWallCamera
+                params.pop("source")
+                self.devices.append(SimWallCamera(d.name, scene=self.scene, epoch=self.epoch,
+                                                  **params))
+                continue
+            if d.sim and d.type == "turntable":
+                params["url"] = urls[d.name]
+                params.setdefault("clock_sync", False)   # the twin's clock is the host's
+                self.devices.append(Turntable(d.name, **params))
+                continue
             if d.sim and d.type == "areacam":
                 params.pop("source")
                 self.devices.append(SimAreaCamera(d.name, scene=self.scene, epoch=self.epoch,
@@ -242,6 +268,9 @@ class Rig:
         return self
 
     def stop(self) -> None:
+        for d in self.devices:
+            if hasattr(d, "release"):          # shared-memory frame rings
+                d.release()
         for t in self.twins:
             t.stop()
         self.twins = []

@@ -129,10 +129,14 @@ class CoreScene:
 
 
 def make_scene(kind: str, seed: int = 0, t0: float = 0.0, **kw):
-    """``"core"`` (this module) or ``"simple"`` (:class:`devices.scene.SimpleScene`)."""
+    """``"core"`` (this module), ``"beams"`` (System A, :class:`devices.scene_beams.BeamsScene`)
+    or ``"simple"`` (:class:`devices.scene.SimpleScene`)."""
     if kind == "core":
         return CoreScene(seed=seed, t0=t0, **kw)
     if kind == "simple":
         from devices.scene import SimpleScene
         return SimpleScene(seed=seed, t0=t0)
-    raise ValueError(f"scene must be 'core' or 'simple', got {kind!r}")
+    if kind == "beams":
+        from devices.scene_beams import BeamsScene
+        return BeamsScene(seed=seed, t0=t0, **kw)
+    raise ValueError(f"scene must be 'core', 'beams' or 'simple', got {kind!r}")

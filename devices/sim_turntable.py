@@ -193,11 +193,12 @@ class FakeTurntable:
             if self.rate:
                 now = time.time()
                 k_now = int(np.floor((now - self.epoch) * self.rate))
-                if k_now >= self._k_next:
-                    # a controller that fell behind (a loaded host) sends the latest sample;
-                    # the skipped ones are not replies, so no counter gap results
-                    self._k_next = k_now + 1
-                    replies.append(self._reply(self.epoch + k_now / self.rate))
+                # every latched sample is sent, late ones too (a controller's output FIFO
+                # holds one second): a loaded host delays the replies, never thins them
+                first = max(self._k_next, k_now - self.rate + 1)
+                for k in range(first, k_now + 1):
+                    replies.append(self._reply(self.epoch + k / self.rate))
+                self._k_next = max(self._k_next, k_now + 1)
             for rep in replies:
                 if time.time() < silent_until:
                     self.stats["ignored"] += 1

@@ -194,6 +194,25 @@ def _wall(name, k1, cfg: BeamsRigConfig, rng, C, target, roll, R_pw, t_pw) -> Wa
                     check_xy, rep_ids, rep_uv, extra)
 
 
+#: body-frame points on beam lines 1 and 2 (mm): the lasers sit 40 mm above and below centre
+BEAM_ORIGINS = np.array([[0.0, 0.0, 40.0], [0.0, 0.0, -40.0]])
+
+
+def spots_on_walls(R_true, body, half: float, origins=BEAM_ORIGINS) -> np.ndarray:
+    """World spots ``(n, 4, 3)`` mm of the beam lines for attitudes ``R_true`` (n, 3, 3),
+    world → body: spots 1, 2 on wall 1 (x = −half), spots 3, 4 on wall 2 (x = +half)."""
+    Cwm = np.swapaxes(np.asarray(R_true, float), -1, -2)
+    spots = np.empty(Cwm.shape[:-2] + (4, 3))
+    for j in range(2):
+        o = Cwm @ origins[j]                      # (n, 3) world point on line j
+        d = Cwm @ body[j]                         # (n, 3) world direction
+        s1 = (-half - o[..., 0]) / d[..., 0]      # wall 1 (spot j+1)
+        s3 = (half - o[..., 0]) / d[..., 0]       # wall 2 (spot j+3)
+        spots[..., j, :] = o + s1[..., None] * d
+        spots[..., j + 2, :] = o + s3[..., None] * d
+    return spots
+
+
 def simulate_beams(seed: int = 0, config: BeamsRigConfig | None = None) -> BeamsSimulation:
     """Simulate calibration data and an attitude sweep of the System A rig."""
     cfg = config or BeamsRigConfig()
@@ -211,7 +230,7 @@ def simulate_beams(seed: int = 0, config: BeamsRigConfig | None = None) -> Beams
 
     h = np.deg2rad(cfg.beam_angle_deg / 2)
     body = np.array([[np.cos(h), np.sin(h), 0.0], [np.cos(h), -np.sin(h), 0.0]])
-    origins = np.array([[0.0, 0.0, 40.0], [0.0, 0.0, -40.0]])   # points on the beam lines
+    origins = BEAM_ORIGINS
 
     n = cfg.n_samples
     t = np.arange(n) * cfg.dt
@@ -223,15 +242,7 @@ def simulate_beams(seed: int = 0, config: BeamsRigConfig | None = None) -> Beams
     table_read = table_true + np.deg2rad(cfg.turntable_sigma_arcsec / 3600.0) * \
         rng.standard_normal(table_true.shape)
 
-    Cwm = np.swapaxes(R_true, 1, 2)
-    spots = np.empty((n, 4, 3))
-    for j in range(2):
-        o = Cwm @ origins[j]                      # (n, 3) world point on line j
-        d = Cwm @ body[j]                         # (n, 3) world direction
-        s1 = (-half - o[:, 0]) / d[:, 0]          # wall 1 (spot j+1)
-        s3 = (half - o[:, 0]) / d[:, 0]           # wall 2 (spot j+3)
-        spots[:, j] = o + s1[:, None] * d
-        spots[:, j + 2] = o + s3[:, None] * d
+    spots = spots_on_walls(R_true, body, half, origins)
     spots_uv = np.empty((n, 4, 2))
     spots_world = np.empty_like(spots)
     plane_true = np.empty((n, 4, 2))

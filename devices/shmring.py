@@ -1,0 +1,74 @@
+"""A ring of image slots in shared memory: frames are moved without copies.
+
+A camera (or its twin) writes frame ``k`` straight into slot ``k % slots`` of one
+``multiprocessing.shared_memory`` block and hands out a numpy *view* of that slot
+(the ``Frame.data``); nothing is copied between the camera, the engine, the
+pipeline and the recorder (which copies only the images it keeps).  Like a V4L2
+driver's mmap buffers, a slot is reused ``slots`` frames later: a consumer that is
+later than that sees a newer image in the view, which :meth:`ShmRing.valid` tells
+(the slot's header holds the counter of the frame in it).  Another process can
+attach by ``name`` (:meth:`ShmRing.attach`) and read the same pixels.
+"""
+
+from __future__ import annotations
+
+import mmap
+import os
+from multiprocessing import shared_memory
+
+import numpy as np
+
+
+class ShmRing:
+    def __init__(self, slots: int, shape: tuple[int, int], dtype=np.uint8, name: str | None = None,
+                 create: bool = True):
+        self.slots, self.shape, self.dtype = int(slots), tuple(shape), np.dtype(dtype)
+        n_img = self.slots * int(np.prod(self.shape)) * self.dtype.itemsize
+        size = n_img + 8 * self.slots
+        shm = shared_memory.SharedMemory(name=name, create=create, size=size if create else 0)
+        self.shm, self.owner = shm, create
+        # Map the block with mmap and never unmap it explicitly: the arrays hold the mmap
+        # object, so the pages stay mapped while any frame view lives (SharedMemory.close
+        # would unmap under live numpy views, which then crash on access).
+        fd = os.open(f"/dev/shm/{shm.name.lstrip('/')}", os.O_RDWR)
+        try:
+            mm = mmap.mmap(fd, size)
+        finally:
+            os.close(fd)
+        shm.close()                           # its own mapping: nothing refers to it yet
+        self.images = np.frombuffer(mm, self.dtype, n_img // self.dtype.itemsize
+                                    ).reshape((self.slots,) + self.shape)
+        self.counters = np.frombuffer(mm, np.int64, self.slots, offset=n_img)
+        if create:
+            self.counters[:] = -1
+
+    @classmethod
+    def attach(cls, name: str, slots: int, shape: tuple[int, int], dtype=np.uint8) -> "ShmRing":
+        return cls(slots, shape, dtype, name=name, create=False)
+
+    @property
+    def name(self) -> str:
+        return self.shm.name
+
+    def slot(self, counter: int) -> np.ndarray:
+        """The slot frame ``counter`` is written into (a view), marked as being written."""
+        i = counter % self.slots
+        self.counters[i] = -1
+        return self.images[i]
+
+    def commit(self, counter: int) -> None:
+        self.counters[counter % self.slots] = counter
+
+    def valid(self, counter: int) -> bool:
+        """True while the slot still holds frame ``counter`` (not yet reused)."""
+        return bool(self.counters[counter % self.slots] == counter)
+
+    def close(self) -> None:
+        """Remove the block's name; its pages go when the last frame view does."""
+        self.images = self.counters = None
+        if self.owner:
+            self.owner = False
+            try:
+                self.shm.unlink()
+            except FileNotFoundError:
+                pass
