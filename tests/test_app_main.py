@@ -187,7 +187,7 @@ def test_gui_command_with_a_bad_rig_file(tmp_path):
     import sys
     bad = tmp_path / "rig.json"
     bad.write_text('{"kind": "posemeter-rig", "devices": {}}')
-    r = subprocess.run([sys.executable, "-m", "core.cli.main", "gui", "--rig", str(bad)],
+    r = subprocess.run([sys.executable, "-m", "app.cli", "gui", "--rig", str(bad)],
                        capture_output=True, text=True, timeout=60,
                        env={**__import__("os").environ, "QT_QPA_PLATFORM": "offscreen"})
     assert r.returncode == 2

@@ -105,7 +105,7 @@ def test_bad_toml_is_input_error(tmp_path):
 
 
 def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "core.cli.main", *args], cwd=ROOT,
+    return subprocess.run([sys.executable, "-m", "app.cli", *args], cwd=ROOT,
                           capture_output=True, text=True, timeout=120)
 
 
@@ -134,7 +134,7 @@ def test_acquire_on_the_simulated_rig_records_a_session(tmp_path):
 
 
 def test_acquire_with_a_bad_rig_exits_2_and_leaves_nothing(tmp_path, capsys):
-    from core.cli.main import main
+    from app.cli import main
     p = _write(tmp_path, _rig(a={"type": "linecam", "url": "sim", "exposure_us": -1}))
     out = tmp_path / "run"
     assert main(["acquire", str(p), "--seconds", "1", "-o", str(out)]) == 2
@@ -145,7 +145,7 @@ def test_acquire_with_a_bad_rig_exits_2_and_leaves_nothing(tmp_path, capsys):
 
 
 def test_acquire_rejects_bad_seconds(tmp_path, capsys):
-    from core.cli.main import main
+    from app.cli import main
     assert main(["acquire", "--seconds", "0", "-o", str(tmp_path / "x")]) == 2
     assert capsys.readouterr().err.startswith("posemeter: error: ")
     assert not (tmp_path / "x").exists()

@@ -265,7 +265,7 @@ def test_bad_input_through_the_installed_entry_point(simdir, tmp_path):
     """The real process: exit 2, one line, no traceback, no file."""
     out = tmp_path / "cam.json"
     exe = shutil.which("posemeter") or str(Path(sys.executable).parent / "posemeter")
-    cmd = [exe] if Path(exe).exists() else [sys.executable, "-m", "core.cli.main"]
+    cmd = [exe] if Path(exe).exists() else [sys.executable, "-m", "app.cli"]
     p = subprocess.run(cmd + ["calibrate", "plane", str(tmp_path / "none.csv"), "--image-size",
                               "1280", "1024", "-o", str(out)], capture_output=True, text=True)
     assert p.returncode == 2

@@ -39,11 +39,18 @@ H5_VOLATILE = ("uuid", "start_time", "end_time", "stop_time", "file_time", "host
                "command", "source")
 #: text lines that legitimately change between runs
 TEXT_VOLATILE = re.compile(r"^(session id|start \(UTC\)|stop \(UTC\)|file |derived from)")
+#: intended changes, reported as such: (file, baseline line, new line) patterns
+EXPECTED = [
+    # issue 9: every `simulate` kind records the command line it ran (before, the near and
+    # segmented kinds recorded the short "simulate near" / "simulate segmented")
+    ("seg_report.txt", r"^recorded by  .*: simulate segmented$",
+     r"^recorded by  .*: posemeter simulate segmented -o \S+ --seed 3$"),
+]
 
 
 class Diff:
     def __init__(self, tol: float):
-        self.tol, self.max_abs, self.problems = tol, 0.0, []
+        self.tol, self.max_abs, self.problems, self.expected = tol, 0.0, [], []
 
     def num(self, a: float, b: float, where: str) -> None:
         if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
@@ -180,6 +187,12 @@ def _norm(text: str, paths) -> str:
 def compare_text(a: Path, b: Path, d: Diff, paths) -> None:
     la = [_norm(x, paths) for x in a.read_text().splitlines() if not TEXT_VOLATILE.match(x)]
     lb = [_norm(x, paths) for x in b.read_text().splitlines() if not TEXT_VOLATILE.match(x)]
+    for name, old, new in EXPECTED:
+        if name == b.name:
+            for i, (x, y) in enumerate(zip(la, lb)):
+                if re.match(old, x) and re.match(new, y):
+                    d.expected.append(f"{name}:{i + 1}: {x!r} -> {y!r}")
+                    la[i] = lb[i]
     if la != lb:
         for i, (x, y) in enumerate(zip(la, lb)):
             if x != y:
@@ -262,7 +275,11 @@ def main(argv=None) -> int:
         worst = max(worst, d.max_abs)
         status = "identical" if not d.problems and d.max_abs == 0 else \
             (f"equal to {d.max_abs:.1e}" if not d.problems else "DIFFERS")
+        if d.expected and not d.problems:
+            status += " but for intended changes"
         print(f"{rel:<40} {status}")
+        for p in d.expected:
+            print(f"    intended: {p}")
         for p in d.problems[:5]:
             print(f"    {p}")
         bad += bool(d.problems)

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from core.cli.common import warn
 from core.cli.registry import Command
 from core.far.linecal import (
     DEFAULT_REFINEMENT,
@@ -30,10 +31,6 @@ from core.far.survey import match_ids, read_points
 from core.io.errors import InputError
 from core.io.fileio import read_json, read_table, write_json, write_table
 from core.stats import position_stats
-
-
-def _warn(msg: str) -> None:
-    print(f"posemeter: warning: {msg}", file=sys.stderr)
 
 
 def _read_obs(path):
@@ -101,7 +98,7 @@ def _run_calibrate(args) -> int:
     out["id_matching"] = match.summary()
     write_json(args.output, out)
     if len(match.obs_only) or len(match.survey_only):   # after success: one error line else
-        _warn(f"id matching: {match.summary()}; unmatched ids are not used")
+        warn(f"id matching: {match.summary()}; unmatched ids are not used")
     if cal.stats is not None:
         print(format_table1(cal.stats, f"Table 1: calibration points ({args.refine} refinement, "
                                        f"{len(ids)} points, {len(used)} cameras)"))
@@ -180,7 +177,7 @@ def _run_locate(args) -> int:
         print(format_table2(ids[ok][have], P[have], T))
         print(format_table1(position_stats(P[have], T), "summary (RMSE and δ over these points)"))
     for w in warnings:
-        _warn(w)
+        warn(w)
     return 0
 
 
@@ -251,40 +248,6 @@ def _run_peaks(args) -> int:
     return 0
 
 
-# --------------------------------------------------------------------------- simulate
-
-
-def _add_sim(p):
-    p.add_argument("-o", "--output", required=True, metavar="DIR")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--no-session", action="store_true",
-                   help="do not write DIR/session.h5 (the run recorded as a session)")
-
-
-def _run_sim(args) -> int:
-    from core.far.sim import simulate_far, write_far_simulation
-    out = Path(args.output)
-    if out.exists() and not out.is_dir():
-        raise InputError("exists and is not a directory; give a directory", args.output)
-    sim = simulate_far(args.seed)
-    files = write_far_simulation(sim, out)
-    if not args.no_session:
-        try:
-            from core.session.pipeline_far import record_far_simulation
-        except ModuleNotFoundError as exc:
-            if not (exc.name or "").startswith("core.session"):
-                raise
-            _warn("session layer not available; DIR/session.h5 not written")
-        else:
-            record_far_simulation(out / "session.h5", sim,
-                                  provenance={"command": f"posemeter simulate far -o {out} "
-                                                         f"--seed {args.seed}",
-                                              "seed": str(args.seed)})
-            files.append(out / "session.h5")
-    print(f"posemeter: wrote {len(files)} files to {out} (seed {args.seed})", file=sys.stderr)
-    return 0
-
-
 COMMANDS = [
     Command(("calibrate", "linecams"), "extrinsic calibration of line cameras from surveyed points",
             _add_calibrate, _run_calibrate),
@@ -292,5 +255,4 @@ COMMANDS = [
             _add_points, _run_points),
     Command(("locate",), "3-D points from line-camera observations", _add_locate, _run_locate),
     Command(("detect", "peaks"), "sub-pixel peaks of line-CCD signals", _add_peaks, _run_peaks),
-    Command(("simulate", "far"), "simulated far-segment rig: inputs and truth", _add_sim, _run_sim),
 ]

@@ -1,25 +1,30 @@
-"""Entry point of the ``posemeter`` command.
+"""The ``posemeter`` command line: the parser tree and the dispatcher.
 
 Exit codes (contract): 0 success; 2 bad input, with one line
 ``posemeter: error: <file>[:<line>]: <message>`` on stderr and no traceback; 1 any
 other failure (a bug: the traceback is printed).
+
+This module knows the core's commands (:data:`CORE_COMMANDS`).  The full command set
+(with ``acquire`` from ``devices`` and ``gui`` from ``app``) is composed one layer up, in
+:mod:`app.cli`, the installed ``posemeter`` script; ``python -m core.cli.main`` runs the
+core's commands alone.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
 import os
 import sys
 from typing import Sequence
 
 import core
+from core.cli import far, near, segmented, session, simulate, system_a
 from core.cli.registry import Command
 from core.io.errors import InputError
 
-#: command modules, in the order their commands appear in ``--help``
-MODULES = ("core.cli.system_a", "core.cli.far", "core.cli.near", "core.cli.session",
-           "devices.cli", "core.cli.gui")
+#: the core's commands, in the order they appear in ``--help``
+CORE_COMMANDS: tuple[Command, ...] = (*system_a.COMMANDS, *far.COMMANDS, *near.COMMANDS,
+                                      *segmented.COMMANDS, *simulate.COMMANDS, *session.COMMANDS)
 
 GROUP_HELP = {
     "calibrate": "calibrate cameras (plane: wall camera; linecams: line-scan cameras)",
@@ -31,20 +36,7 @@ GROUP_HELP = {
 }
 
 
-def _commands() -> list[Command]:
-    cmds: list[Command] = []
-    for name in MODULES:
-        try:
-            mod = importlib.import_module(name)
-        except ModuleNotFoundError as exc:
-            if exc.name == name:  # that command group is not built yet
-                continue
-            raise
-        cmds.extend(mod.COMMANDS)
-    return cmds
-
-
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(commands: Sequence[Command] = CORE_COMMANDS) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="posemeter",
         description="posemeter: pose metrology with cameras and cooperative targets.")
@@ -52,7 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
     top = parser.add_subparsers(dest="command", metavar="COMMAND")
     top.required = True
     groups: dict[tuple[str, ...], argparse._SubParsersAction] = {(): top}
-    for cmd in _commands():
+    for cmd in commands:
         for depth in range(1, len(cmd.path)):
             prefix = cmd.path[:depth]
             if prefix not in groups:
@@ -71,8 +63,9 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+def main(argv: Sequence[str] | None = None, commands: Sequence[Command] = CORE_COMMANDS) -> int:
+    """Parse ``argv`` against ``commands``, run the chosen one, return the exit code."""
+    parser = build_parser(commands)
     args = parser.parse_args(argv)
     try:
         code = int(args._run(args) or 0)
@@ -92,10 +85,22 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
 
 
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+#: commands of the layers above the core (composed in :mod:`app.cli`)
+UPPER_COMMANDS = ("acquire", "gui")
 
 
 def main_exit() -> None:
-    """Console-script wrapper: ``sys.exit(main())``."""
+    """``sys.exit(main())`` with the core's commands alone (``python -m core.cli.main``).
+
+    A ``posemeter`` script installed before the entry point moved to :mod:`app.cli`
+    still calls this; for the upper layers' commands it says how to get them."""
+    if len(sys.argv) > 1 and sys.argv[1] in UPPER_COMMANDS:
+        print(f"posemeter: error: {sys.argv[1]!r} is not a core command; run `python -m app.cli "
+              f"{sys.argv[1]} ...` or reinstall posemeter (the script now calls app.cli)",
+              file=sys.stderr)
+        sys.exit(2)
     sys.exit(main())
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main_exit()

@@ -4,11 +4,12 @@ and the main job ``demo beams`` (the whole simulated chain with the paper's tabl
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 import numpy as np
 
+from core.cli.common import warn
+from core.cli.registry import Command
 from core.geometry.homography import estimate_sigma
 from core.geometry.rotation import euler_to_matrix, matrix_to_euler
 from core.io.errors import InputError
@@ -17,12 +18,6 @@ from core.system_a import beams as beams_mod
 from core.system_a.crossratio import CollinearSet
 from core.system_a.planecal import METHODS as PLANE_METHODS
 from core.system_a.planecal import Features, calibrate_plane, load_mapping, plane_to_world
-
-from .registry import Command
-
-
-def warn(msg: str) -> None:
-    print(f"posemeter: warning: {msg}", file=sys.stderr)
 
 
 # --------------------------------------------------------------------------- readers
@@ -308,42 +303,12 @@ def _run_measure(args) -> int:
     return 0
 
 
-# --------------------------------------------------------------------------- simulate / demo
-def _add_simulate(p: argparse.ArgumentParser) -> None:
-    p.add_argument("-o", "--output", required=True, metavar="DIR")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--exact", action="store_true", help="no noise at all (exact data)")
-    p.add_argument("--dropout", type=float, default=0.0,
-                   help="probability that a spot is not extracted in a frame (default 0)")
-    p.add_argument("--no-session", action="store_true",
-                   help="do not write DIR/session.h5 (the run recorded as a session)")
+# --------------------------------------------------------------------------- demo
+def _add_demo(p: argparse.ArgumentParser) -> None:
+    from core.cli.simulate import KINDS, add_common_options
 
-
-def _simulate(args, session: bool = True):
-    from core.system_a.sim import BeamsRigConfig, simulate_beams, write_beams_simulation
-    if not 0 <= args.dropout < 1:
-        raise InputError(f"--dropout {args.dropout} must be in [0, 1)")
-    cfg = BeamsRigConfig(dropout=args.dropout)
-    if args.exact:
-        cfg = cfg.exact()
-    out = Path(args.output)
-    if out.exists() and not out.is_dir():
-        raise InputError("exists and is not a directory; give a directory for the input set",
-                         str(out))
-    sim = simulate_beams(args.seed, cfg)
-    files = write_beams_simulation(sim, out)
-    if session and not getattr(args, "no_session", False):
-        from core.session.pipeline_beams import record_beams_simulation
-        record_beams_simulation(out / "session.h5", sim)
-        files["session"] = out / "session.h5"
-    return sim, files
-
-
-def _run_simulate(args) -> int:
-    sim, files = _simulate(args)
-    print(f"simulated System A rig (seed {args.seed}) written to {args.output}: "
-          f"{len(files)} files, {len(sim.t)} samples")
-    return 0
+    add_common_options(p)
+    next(k for k in KINDS if k.name == "beams").add_options(p)
 
 
 def _run_demo(args) -> int:
@@ -361,8 +326,6 @@ COMMANDS = [
             _run_attitude),
     Command(("measure", "beams"), "the whole System A chain from spot pixels", _add_measure,
             _run_measure),
-    Command(("simulate", "beams"), "simulated System A rig: inputs and truth", _add_simulate,
-            _run_simulate),
     Command(("demo", "beams"), "main job: simulate, calibrate both walls, measure a sweep, "
-            "print the paper's tables", _add_simulate, _run_demo),
+            "print the paper's tables", _add_demo, _run_demo),
 ]

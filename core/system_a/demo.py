@@ -34,11 +34,14 @@ def _table_dict(table) -> dict:
 
 
 def run_demo(args) -> int:
-    from core.cli.system_a import _simulate, format_calibration, run_calibrate_plane, run_measure
+    from core.cli.simulate import beams_config
+    from core.cli.system_a import format_calibration, run_calibrate_plane, run_measure
+    from core.system_a.sim import simulate_beams, write_beams_simulation
 
     t0 = time.perf_counter()
     out = Path(args.output)
-    sim, files = _simulate(args, session=False)   # recorded below, with these calibrations
+    sim = simulate_beams(args.seed, beams_config(args))
+    write_beams_simulation(sim, out)   # the session is recorded below, with these calibrations
     print(f"posemeter demo beams: simulated System A rig, seed {args.seed} -> {out}/")
     print(f"  walls {sim.config.wall_distance:.0f} mm apart, beams {sim.config.beam_angle_deg:g}° "
           f"apart, {sim.config.image_size[0]}x{sim.config.image_size[1]} cameras, spot noise "
