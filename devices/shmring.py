@@ -60,8 +60,8 @@ class ShmRing:
         self.counters[counter % self.slots] = counter
 
     def valid(self, counter: int) -> bool:
-        """True while the slot still holds frame ``counter`` (not yet reused)."""
-        return bool(self.counters[counter % self.slots] == counter)
+        """True while the slot still holds frame ``counter`` (not yet reused or released)."""
+        return self.counters is not None and bool(self.counters[counter % self.slots] == counter)
 
     def close(self) -> None:
         """Remove the block's name; its pages go when the last frame view does."""

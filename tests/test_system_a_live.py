@@ -20,7 +20,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def _cli(*args, timeout=300):
-    return subprocess.run([sys.executable, "-m", "core.cli.main", *args], cwd=ROOT,
+    return subprocess.run([sys.executable, "-m", "app.cli", *args], cwd=ROOT,
                           capture_output=True, text=True, timeout=timeout)
 
 
