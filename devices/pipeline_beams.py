@@ -33,7 +33,9 @@ class WindowTracker:
     """Spots of one camera followed frame by frame: an intensity-weighted centroid in a
     window around the position predicted from the last two (background: the window's
     median; pixels above ``frac`` of the peak count).  A spot not found (peak below
-    ``min_peak`` DN) keeps its last position and is searched there again.
+    ``min_peak`` DN) keeps its last position and is searched again there in a window
+    that doubles every frame, up to a third of the distance to the camera's other spot
+    (so the ids cannot swap).
 
     Stands in until ``core.system_a.spots`` provides the tracker of ``detect spots``.
     """
@@ -44,24 +46,36 @@ class WindowTracker:
         self.pos = {k: np.asarray(start[k], float) for k in self.ids}
         self.vel = {k: np.zeros(2) for k in self.ids}
         self.half, self.min_peak, self.frac = half, min_peak, frac
+        self.misses = {k: 0 for k in self.ids}
+        # a lost spot is searched in a window doubling per frame, never reaching its neighbour
+        pts = np.array([self.pos[k] for k in self.ids])
+        sep = min((np.linalg.norm(a - b) for i, a in enumerate(pts) for b in pts[i + 1:]),
+                  default=1e9)
+        self.half_max = int(max(half, min(512, sep / 3)))
 
     def update(self, img: np.ndarray) -> dict[int, np.ndarray | None]:
         H, W = img.shape
-        h = self.half
         out: dict[int, np.ndarray | None] = {}
         for k in self.ids:
+            h = int(min(self.half * 2 ** self.misses[k], self.half_max))
             pu, pv = self.pos[k] + self.vel[k]
             x0, y0 = max(0, int(pu) - h), max(0, int(pv) - h)
             x1, y1 = min(W, int(pu) + h + 1), min(H, int(pv) + h + 1)
-            if x1 - x0 < 3 or y1 - y0 < 3:
-                out[k] = None
-                continue
             win = img[y0:y1, x0:x1].astype(np.float32)
-            win -= np.median(win)
-            peak = float(win.max())
+            peak = float(win.max() - np.median(win)) if win.size >= 9 else 0.0
             if peak < self.min_peak:
                 out[k] = None
+                self.misses[k] += 1
+                self.vel[k] = np.zeros(2)
                 continue
+            if self.misses[k]:             # found again in a wide window: centre on its peak
+                iy, ix = np.unravel_index(int(np.argmax(win)), win.shape)
+                x0, y0 = max(0, x0 + ix - self.half), max(0, y0 + iy - self.half)
+                x1, y1 = min(W, x0 + 2 * self.half + 1), min(H, y0 + 2 * self.half + 1)
+                win = img[y0:y1, x0:x1].astype(np.float32)
+                self.misses[k] = 0
+            win -= np.median(win)
+            peak = float(win.max())
             w = win - self.frac * peak
             np.maximum(w, 0, out=w)
             s = float(w.sum())

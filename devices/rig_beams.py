@@ -88,6 +88,25 @@ def start_beams_twins(rig, urls: dict[str, str], seed: int) -> None:
             urls[d.name] = fake.path
 
 
+def make_trigger(rig):
+    """One trigger line for the rig's simulated wall cameras; when it starts, the simulated
+    sweep starts too (its hold begins), so the spots are at ``spot_start`` in the first
+    frames however long the devices took to open."""
+    from devices.wallcam import Trigger
+
+    n = sum(d.sim and d.type == "wallcam" for d in rig.cfg.devices)
+    if not n:
+        return None
+    sweep = getattr(rig.scene, "sweep", None)
+    if sweep is not None:
+        sweep.t0 = float("inf")        # the table holds its start attitude until the trigger
+
+    def start_sweep(t: float) -> None:
+        if sweep is not None:
+            sweep.t0 = t
+    return Trigger(n, [start_sweep])
+
+
 def beams_rig(cfg) -> dict | None:
     """The ``beams`` section of a rig configuration (``None`` for other rigs)."""
     return cfg.raw.get("beams")

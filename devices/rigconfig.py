@@ -238,15 +238,16 @@ class Rig:
                                       ).start()
                 self.twins.append(ft)
                 urls[d.name] = ft.path
-        from devices.rig_beams import start_beams_twins
+        from devices.rig_beams import make_trigger, start_beams_twins
         start_beams_twins(self, urls, seed)
+        trigger = make_trigger(self)
         for d in self.cfg.devices:
             params = dict(d.params)
             if d.sim and d.type == "wallcam":
                 from devices.wallcam import SimWallCamera
                 params.pop("source")
                 self.devices.append(SimWallCamera(d.name, scene=self.scene, epoch=self.epoch,
-                                                  **params))
+                                                  trigger=trigger, **params))
                 continue
             if d.sim and d.type == "turntable":
                 params["url"] = urls[d.name]

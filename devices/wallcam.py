@@ -16,7 +16,11 @@ that slot: no copy from here to the pipeline (``meta["ring"]`` is the ring, whos
 
 Triggering: frame ``k`` is exposed at ``epoch + k / fps``; cameras built with the
 same ``epoch`` and ``fps`` share counters and time stamps, as two cameras on one
-trigger line do (the engine aligns them by counter).  Like a driver's capture
+trigger line do (the engine aligns them by counter).  With a shared
+:class:`Trigger`, no camera delivers before all of them are open (the trigger
+generator starts once every camera is armed), so the first frame pair is already
+complete; its ``on_start`` callbacks get the start time (the simulated rig starts
+the turntable's sweep there).  Like a driver's capture
 buffers, a reader up to ``buffers`` frames late still gets every frame; later, the
 oldest are lost and counted (``missing``).  ``inject("drop", n)`` loses n frames.
 """
@@ -24,6 +28,7 @@ oldest are lost and counted (``missing``).  ``inject("drop", n)`` loses n frames
 from __future__ import annotations
 
 import collections
+import threading
 import time
 from typing import Any, Mapping
 
@@ -78,6 +83,25 @@ def _gauss_patch(img: np.ndarray, u: float, v: float, sigma: float, amp: float) 
     patch[...] = np.clip(patch + amp * np.outer(gy, gx) + 0.5, 0, 255)   # saturates at 255
 
 
+class Trigger:
+    """A trigger line shared by simulated cameras: starts when ``n`` cameras are armed."""
+
+    def __init__(self, n: int, on_start=()):
+        self.n = n
+        self.armed: set[str] = set()
+        self.t_start: float | None = None
+        self.on_start = list(on_start)
+        self._lock = threading.Lock()
+
+    def arm(self, name: str) -> None:
+        with self._lock:
+            self.armed.add(name)
+            if self.t_start is None and len(self.armed) >= self.n:
+                self.t_start = time.time()
+                for fn in self.on_start:
+                    fn(self.t_start)
+
+
 class SimWallCamera(_Paced):
     KIND = "sim-wallcam"
     PARAMS = (
@@ -94,8 +118,10 @@ class SimWallCamera(_Paced):
         Param("seed", "", 0, int),
     )
 
-    def __init__(self, name: str, scene=None, epoch: float | None = None, **params: Any):
+    def __init__(self, name: str, scene=None, epoch: float | None = None,
+                 trigger: Trigger | None = None, **params: Any):
         super().__init__(name, **params)
+        self.trigger = trigger
         if scene is None:
             from devices.scene_beams import BeamsScene
             scene = BeamsScene(t0=epoch)
@@ -104,6 +130,7 @@ class SimWallCamera(_Paced):
         self.wall = wall_image(scene, name, self.params["seed"])
         self.ring: ShmRing | None = None
         self._bank: np.ndarray | None = None
+        self._build_bank()                    # here, so that open() is quick
         self._faults: collections.deque = collections.deque()
         self._last = None
         self._next: int | None = None
@@ -134,10 +161,11 @@ class SimWallCamera(_Paced):
         self._bank = bank
 
     def _open(self) -> None:
-        self._build_bank()
         if self.ring is None:
             self.ring = ShmRing(self.params["slots"], self.wall.shape)
         self._next = None
+        if self.trigger is not None:
+            self.trigger.arm(self.name)
 
     def _close(self) -> None:
         pass
@@ -166,7 +194,13 @@ class SimWallCamera(_Paced):
         fps = self.params["fps"]
         now = time.time()
         if self._next is None:
-            self._next = int(np.floor((now - self.epoch) * fps)) + 1
+            start = now
+            if self.trigger is not None:
+                if self.trigger.t_start is None:      # the other cameras are not armed yet
+                    time.sleep(min(timeout, 0.005))
+                    return []
+                start = max(now, self.trigger.t_start)
+            self._next = int(np.floor((start - self.epoch) * fps)) + 1
         due = self.epoch + self._next / fps
         if due - now > timeout:
             time.sleep(max(0.0, timeout))

@@ -120,7 +120,16 @@ def main(argv: list[str]) -> int:
         code = run([pm, "acquire", "--seconds", "10", "-o", "out/acquire"])
         if code:
             return code
-        return run([pm, "report", "out/acquire/session.h5"])
+        code = run([pm, "report", "out/acquire/session.h5"])
+        if code:
+            return code
+        # System A live: wall cameras + turntable twins through the engine, recorded, and
+        # the paper's Table 2 from the recorded session
+        code = run([pm, "acquire", "resources/rig_system_a.json", "--seconds", "8",
+                    "-o", "out/acquire_system_a"])
+        if code:
+            return code
+        return run([pm, "report", "out/acquire_system_a/session.h5"])
     if step == "test":
         ensure_system_libs(QT_LIBS)
         ensure_venv("test,report")

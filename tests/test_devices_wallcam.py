@@ -94,3 +94,28 @@ def test_injected_drop_and_a_reused_slot_are_seen():
     assert cam.counters()["missing"] >= 3
     assert more[0].counter - first[-1].counter >= 4
     assert not more[-1].meta["ring"].valid(more[-1].counter)     # released
+
+
+def test_tracker_finds_a_spot_again_after_a_gap_without_swapping_ids():
+    epoch = time.time()
+    scene = BeamsScene(0, t0=epoch)
+    cam = SimWallCamera("wall1", scene=scene, epoch=epoch)
+    cam.open()
+    try:
+        t = epoch + 2.0
+        truth = scene.spots_uv("wall1", t)
+        tr = WindowTracker({1: truth[0], 2: truth[1]})
+        tr.update(cam.render(0, t))
+        # 0.4 s lost (40 frames at 100 fps): the spots moved far beyond the 16 px window
+        t2 = t + 0.4
+        truth2 = scene.spots_uv("wall1", t2)
+        assert np.min(np.hypot(*(truth2 - truth).T)) > 20
+        found = {}
+        for j in range(6):
+            found = tr.update(cam.render(1 + j, t2 + j / 100))
+        truth_last = scene.spots_uv("wall1", t2 + 5 / 100)
+    finally:
+        cam.release()
+    for k in (1, 2):
+        assert found[k] is not None
+        assert np.hypot(*(found[k] - truth_last[k - 1])) < 0.5
