@@ -477,8 +477,8 @@ class WallCalibrationWizard(QWidget):
             self.import_collinear(path)
 
     def import_collinear(self, path: str) -> None:
-        from core.cli.system_a import read_collinear
         from core.io.errors import InputError
+        from core.system_a.files import read_collinear
         try:
             sets = read_collinear(path)
         except InputError as exc:
@@ -498,8 +498,8 @@ class WallCalibrationWizard(QWidget):
 
     def import_check(self, path: str) -> str | None:
         """Check points ``id,u,v,X,Y``; returns the reader's message on bad input."""
-        from core.cli.system_a import read_check
         from core.io.errors import InputError
+        from core.system_a.files import read_check
         try:
             self.check = read_check(path)
         except InputError as exc:

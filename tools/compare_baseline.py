@@ -45,7 +45,18 @@ EXPECTED = [
     # segmented kinds recorded the short "simulate near" / "simulate segmented")
     ("seg_report.txt", r"^recorded by  .*: simulate segmented$",
      r"^recorded by  .*: posemeter simulate segmented -o \S+ --seed 3$"),
+    # issue 9: the demo computes in memory instead of reading back the 12-digit CSV files it
+    # wrote; Tsai's focal length (ill-conditioned, iterative) moves in the 7th digit
+    ("demo.stdout", r"^  Tsai: f = 1540.075 px, (.*)$", r"^  Tsai: f = 1540.074 px, (.*)$"),
 ]
+#: JSON keys not compared (set while comparing the in-memory demo's files: the count of
+#: optimiser evaluations follows the inputs' last digits)
+SKIP_KEYS: tuple[str, ...] = ()
+#: files whose numbers change with the in-memory demo (inputs no longer rounded to the
+#: files' 12 significant digits): compared to this looser tolerance, reported as such
+IN_MEMORY_DEMO = {"beams/attitude.csv": 1e-8, "beams/attitude_paper.csv": 1e-8,
+                  "beams/summary.json": 1e-5, "beams/wall1_camera.json": 1e-5,
+                  "beams/wall2_camera.json": 1e-5, "beams/session.h5": 1e-5}
 
 
 class Diff:
@@ -114,7 +125,7 @@ def _json_walk(a, b, where: str, d: Diff, paths) -> None:
         if set(a) != set(b):
             d.problems.append(f"{where}: keys {sorted(set(a) ^ set(b))} differ")
         for k in set(a) & set(b):
-            if k not in ("seconds",):   # wall-clock time of the run
+            if k not in ("seconds",) + SKIP_KEYS:   # wall-clock time of the run
                 _json_walk(a[k], b[k], f"{where}.{k}", d, paths)
     elif isinstance(a, list) and isinstance(b, list):
         if len(a) != len(b):
@@ -269,12 +280,23 @@ def main(argv=None) -> int:
     for sub in ("beams", "sim_beams", "sim_far", "sim_near", "sim_segmented"):
         files += sorted(str(p.relative_to(base)) for p in (base / sub).rglob("*") if p.is_file())
     bad = 0
-    worst = 0.0
+    worst = worst_demo = 0.0
     for rel in files:
         d = compare_file(base / rel, out / rel, a.tol, paths)
-        worst = max(worst, d.max_abs)
+        if d.problems and rel in IN_MEMORY_DEMO:
+            global SKIP_KEYS
+            SKIP_KEYS = ("evaluations",)
+            d = compare_file(base / rel, out / rel, IN_MEMORY_DEMO[rel], paths)
+            SKIP_KEYS = ()
+            if not d.problems:
+                d.expected.append(f"in-memory demo: numbers equal to {d.max_abs:.1e} "
+                                  f"(tolerance {IN_MEMORY_DEMO[rel]:g}), not {a.tol:g}")
+                worst_demo = max(worst_demo, d.max_abs)
+                print(f"{rel:<40} equal to {d.max_abs:.1e}: intended (in-memory demo)")
+                continue
         status = "identical" if not d.problems and d.max_abs == 0 else \
             (f"equal to {d.max_abs:.1e}" if not d.problems else "DIFFERS")
+        worst = max(worst, d.max_abs)
         if d.expected and not d.problems:
             status += " but for intended changes"
         print(f"{rel:<40} {status}")
@@ -284,7 +306,8 @@ def main(argv=None) -> int:
             print(f"    {p}")
         bad += bool(d.problems)
     print(f"{len(files)} files compared with {out}: {len(files) - bad} equal (largest relative "
-          f"difference {worst:.2e}, tolerance {a.tol:g}), {bad} differ")
+          f"difference {worst:.2e}, tolerance {a.tol:g}; in-memory demo files "
+          f"{worst_demo:.2e}), {bad} differ")
     return 1 if bad else 0
 
 

@@ -5,6 +5,11 @@ flexible target, Tsai; OpenCV and joint ML for comparison; 95 check points) →
 measure the 1000-sample attitude sweep from spot pixels → errors against the
 turntable (raw, and with the fixed turntable↔world misalignment removed), against
 the truth, and the noise floor (the same pixels through the true cameras).
+
+Everything is computed in memory by the System A chain (:mod:`core.system_a.chain`);
+the input set, the calibrations, the attitude series, ``summary.json`` and the session
+are written for the record.  :func:`run_demo` returns whether the paper's figures
+are met; ``posemeter demo beams`` exits with :data:`EXIT_FAIL` when they are not.
 """
 
 from __future__ import annotations
@@ -14,7 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-from core.geometry.rotation import ARCMIN, euler_to_matrix, matrix_to_euler
+from core.geometry.attitude import Attitude
+from core.geometry.rotation import ARCMIN, matrix_to_euler
+from core.io.fileio import write_json, write_table
 from core.stats import (
     attitude_errors_arcmin,
     attitude_report,
@@ -22,44 +29,58 @@ from core.stats import (
     format_attitude_table,
 )
 from core.system_a import beams as beams_mod
+from core.system_a.chain import (
+    calibrate_simulated_walls,
+    format_calibration,
+    measure_attitude,
+    rig_from_dict,
+)
+from core.system_a.sim import BeamsRigConfig, rig_record, simulate_beams, write_beams_simulation
 
 #: the paper's limits (seed 000 §4): max |error| per axis and 1σ, arcminutes
 LIMITS_MAX = {"pitch": 3.0, "yaw": 1.5, "roll": 1.5}
 LIMIT_SIGMA = 1.0
 LIMIT_CHECK_MM = 1.5
+#: exit code of ``demo beams`` when the verdict fails (0: pass; 2: bad input; 1: a bug)
+EXIT_FAIL = 3
 
 
 def _table_dict(table) -> dict:
     return {k: v.as_dict() for k, v in table.items()}
 
 
-def run_demo(args) -> int:
-    from core.cli.simulate import beams_config
-    from core.cli.system_a import format_calibration, run_calibrate_plane, run_measure
-    from core.system_a.sim import simulate_beams, write_beams_simulation
+def _attitude_csv(path: Path, t_s, m) -> None:
+    write_table(path, {"t": t_s[m.valid], **Attitude.from_matrix(m.R[m.valid]).columns(True)})
 
+
+def run_demo(output, seed: int = 0, config: BeamsRigConfig | None = None,
+             session: bool = True) -> int:
+    """The main job; prints the tables, writes to ``output``; returns 0 when the paper's
+    figures are met, else :data:`EXIT_FAIL`."""
     t0 = time.perf_counter()
-    out = Path(args.output)
-    sim = simulate_beams(args.seed, beams_config(args))
-    write_beams_simulation(sim, out)   # the session is recorded below, with these calibrations
-    print(f"posemeter demo beams: simulated System A rig, seed {args.seed} -> {out}/")
+    out = Path(output)
+    sim = simulate_beams(seed, config)
+    write_beams_simulation(sim, out)
+    print(f"posemeter demo beams: simulated System A rig, seed {seed} -> {out}/")
     print(f"  walls {sim.config.wall_distance:.0f} mm apart, beams {sim.config.beam_angle_deg:g}° "
           f"apart, {sim.config.image_size[0]}x{sim.config.image_size[1]} cameras, spot noise "
           f"{sim.config.spot_sigma_px:g} px, {len(sim.t)} samples every {sim.config.dt * 1e3:.0f} ms")
     print()
     print("Table 1. Wall-camera calibration from nine points; 95 check points not used in "
           "calibration (paper: < 1.5 mm)")
-    summary: dict = {"seed": args.seed, "calibration": {}, "limits": {
+    summary: dict = {"seed": seed, "calibration": {}, "limits": {
         "check_max_mm": LIMIT_CHECK_MM, "max_arcmin": LIMITS_MAX, "sigma_arcmin": LIMIT_SIGMA}}
     ok = True
     records = {}
+    cals = calibrate_simulated_walls(sim, out)
     for w in sim.walls:
-        cam_path = out / f"{w.name}_camera.json"
-        cal = run_calibrate_plane(str(out / f"{w.name}_features.csv"), sim.config.image_size,
-                                  str(cam_path), repeats=str(out / f"{w.name}_repeats.csv"),
-                                  check=str(out / f"{w.name}_check.csv"))
-        rec = cal.record
-        records[w.name] = dict(rec)
+        cal = cals[w.name]
+        rec = dict(cal.record)
+        rec["inputs"] = {"features": str(out / f"{w.name}_features.csv"), "collinear": None,
+                         "repeats": str(out / f"{w.name}_repeats.csv"),
+                         "check": str(out / f"{w.name}_check.csv")}
+        write_json(out / f"{w.name}_camera.json", rec)
+        records[w.name] = dict(cal.record)
         print(format_calibration(rec, f" {w.name}: true k1 = {w.camera.k1:.6e}, f = "
                                       f"{w.camera.f:.3f} px; mapping: {rec['mapping']} "
                                       f"({rec['mapping_reason']})"))
@@ -69,22 +90,21 @@ def run_demo(args) -> int:
                                           "methods": rec["methods"], "k1": rec["k1"],
                                           "k1_true": w.camera.k1}
     print()
-    res = {}
-    for method in ("optimal", "paper"):
-        name = "attitude.csv" if method == "optimal" else "attitude_paper.csv"
-        times, R = run_measure(str(out / "rig.json"), str(out / "spots_pixels.csv"),
-                               str(out / name), method)
-        res[method] = (times, R)
-    times, R = res["optimal"]
-    idx = np.searchsorted(sim.t, times)
-    R_ref = euler_to_matrix(sim.table_angles[idx])
+    rig = rig_from_dict(rig_record(sim), {n: c.record for n, c in cals.items()})
+    meas = {method: measure_attitude(rig, sim.spots_uv, method) for method in ("optimal", "paper")}
+    _attitude_csv(out / "attitude.csv", sim.t, meas["optimal"])
+    _attitude_csv(out / "attitude_paper.csv", sim.t, meas["paper"])
+    valid = meas["optimal"].valid
+    R = meas["optimal"].R[valid]
+    R_ref = Attitude(sim.table_angles[valid]).as_matrix()
     rep = attitude_report(R, R_ref)
-    truth = attitude_table(attitude_errors_arcmin(matrix_to_euler(R), sim.angles_true[idx]))
-    floor_R = beams_mod.attitude(sim.spots_world[idx], sim.beams_body)
-    floor = attitude_table(attitude_errors_arcmin(matrix_to_euler(floor_R), sim.angles_true[idx]))
-    paper_rep = attitude_report(res["paper"][1], R_ref)
+    truth = attitude_table(attitude_errors_arcmin(matrix_to_euler(R), sim.angles_true[valid]))
+    floor_R = beams_mod.attitude(sim.spots_world[valid], sim.beams_body)
+    floor = attitude_table(attitude_errors_arcmin(matrix_to_euler(floor_R),
+                                                  sim.angles_true[valid]))
+    paper_rep = attitude_report(meas["paper"].R[meas["paper"].valid], R_ref)
     Q = rep["alignment"]
-    print(f"Table 2. Attitude errors over the {len(times)}-sample sweep (±10°, sinusoidal), "
+    print(f"Table 2. Attitude errors over the {int(valid.sum())}-sample sweep (±10°, sinusoidal), "
           "arcminutes; measured minus turntable")
     print(format_attitude_table(rep["raw"], " raw (includes the turntable base misalignment)"))
     mis = np.round(rep["alignment_euler_deg"] * 60, 3).tolist()
@@ -105,7 +125,7 @@ def run_demo(args) -> int:
     print()
     print("Verdict against the paper's figures: " + "; ".join(verdict))
     summary.update({
-        "samples": int(len(times)),
+        "samples": int(valid.sum()),
         "attitude_raw": _table_dict(rep["raw"]), "attitude_aligned": _table_dict(rep["aligned"]),
         "attitude_paper_method_aligned": _table_dict(paper_rep["aligned"]),
         "attitude_vs_truth": _table_dict(truth), "noise_floor": _table_dict(floor),
@@ -114,14 +134,13 @@ def run_demo(args) -> int:
         "pass": bool(ok), "seconds": time.perf_counter() - t0,
         "arcmin_per_rad": ARCMIN,
     })
-    from core.io.fileio import write_json
     write_json(out / "summary.json", summary)
-    session = ""
-    if not getattr(args, "no_session", False):
+    note = ""
+    if session:
         from core.session.pipeline_beams import record_beams_simulation
         record_beams_simulation(out / "session.h5", sim, calibrations=records)
-        session = f", session {out}/session.h5 (posemeter report {out}/session.h5)"
+        note = f", session {out}/session.h5 (posemeter report {out}/session.h5)"
     print(f"{'PASS' if ok else 'FAIL'}: results in {out}/attitude.csv, {out}/summary.json, "
-          f"calibrations {out}/wall1_camera.json, {out}/wall2_camera.json{session} "
+          f"calibrations {out}/wall1_camera.json, {out}/wall2_camera.json{note} "
           f"({time.perf_counter() - t0:.1f} s)")
-    return 0
+    return 0 if ok else EXIT_FAIL

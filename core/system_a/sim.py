@@ -255,6 +255,17 @@ def simulate_beams(seed: int = 0, config: BeamsRigConfig | None = None) -> Beams
                            table_read, Q, spots, spots_world, spots_uv, plane_true)
 
 
+def rig_record(sim: BeamsSimulation) -> dict:
+    """The RIG.json content of a simulation: each wall's calibration file
+    (``wall{1,2}_camera.json``, as ``calibrate plane`` writes it) and plane-to-world
+    pose, the camera of each spot, the body beams."""
+    return {"cameras": {w.name: {"calibration": f"{w.name}_camera.json",
+                                 "plane_to_world": {"R": w.R_pw.tolist(), "t": w.t_pw.tolist()}}
+                        for w in sim.walls},
+            "spots": {"1": "wall1", "2": "wall1", "3": "wall2", "4": "wall2"},
+            "beams": sim.beams_body.tolist()}
+
+
 def write_beams_simulation(sim: BeamsSimulation, out: str | Path) -> dict[str, Path]:
     """Write the contract's input files and the truth into directory ``out``.
 
@@ -269,7 +280,6 @@ def write_beams_simulation(sim: BeamsSimulation, out: str | Path) -> dict[str, P
     out = Path(out)
     (out / "truth").mkdir(parents=True, exist_ok=True)
     files: dict[str, Path] = {}
-    cams = {}
     for w in sim.walls:
         p = out / f"{w.name}_features.csv"
         write_table(p, {"id": w.feature_ids, "u": w.feature_uv[:, 0], "v": w.feature_uv[:, 1],
@@ -295,11 +305,7 @@ def write_beams_simulation(sim: BeamsSimulation, out: str | Path) -> dict[str, P
         write_table(p, {"id": w.repeat_ids, "u": w.repeat_uv[:, 0], "v": w.repeat_uv[:, 1]},
                     comments=["repeated extractions of the features (to measure sigma)"])
         files[f"{w.name}_repeats"] = p
-        cams[w.name] = {"calibration": f"{w.name}_camera.json",
-                        "plane_to_world": {"R": w.R_pw.tolist(), "t": w.t_pw.tolist()}}
-    rig = {"cameras": cams, "spots": {"1": "wall1", "2": "wall1", "3": "wall2", "4": "wall2"},
-           "beams": sim.beams_body.tolist()}
-    write_json(out / "rig.json", rig)
+    write_json(out / "rig.json", rig_record(sim))
     write_json(out / "beams.json", {"beams": sim.beams_body.tolist()})
     n = len(sim.t)
     tt = np.repeat(sim.t, 4)
