@@ -11,6 +11,7 @@ reference (tilt sensor: pitch and roll; or the simulation's truth) in arcminutes
 
 from __future__ import annotations
 
+import datetime as _dt
 import time
 
 import numpy as np
@@ -30,7 +31,7 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from app.livedata import RingBuffer, RunningStats
+from app.livedata import RingBuffer, RunningStats, break_gaps
 from app.qtbridge import Bridge
 
 ARCMIN = 60.0 * 180.0 / np.pi          # rad → arcmin
@@ -40,22 +41,36 @@ ATT_AXES = ("pitch", "yaw", "roll")
 REFERENCES = {"tilt": "tilt sensor (pitch, roll)", "truth": "simulation truth (all axes)"}
 
 
+#: a step in time larger than this (s) is not bridged by a curve (segment changes, stops)
+GAP_S = 1.0
+
+
 def _plot(title: str, ylabel: str, names, colors=COLORS) -> tuple[pg.PlotWidget, list]:
     w = pg.PlotWidget()
     w.setBackground("w")
+    w.setMinimumHeight(120)
     p = w.getPlotItem()
     p.setTitle(title, color="#222", size="11pt")
     p.setLabel("left", ylabel)
-    p.setLabel("bottom", "time", units="s")
+    p.setLabel("bottom", "time since start (s)")
     p.showGrid(x=True, y=True, alpha=0.25)
-    p.getAxis("left").enableAutoSIPrefix(False)      # the unit is in the label
+    for side in ("left", "bottom"):          # the unit is in the label: no "ks", no "+1.7e9"
+        p.getAxis(side).enableAutoSIPrefix(False)
     p.setClipToView(True)
     p.setDownsampling(auto=True, mode="peak")
-    p.addLegend(offset=(8, 8), labelTextSize="9pt")
-    curves = [p.plot(pen=pg.mkPen(c, width=1.5), name=n) for n, c in zip(names, colors)]
+    # an opaque legend box with dark text: readable over the curves
+    p.addLegend(offset=(8, 8), labelTextSize="9pt", labelTextColor="#111",
+                brush=pg.mkBrush(255, 255, 255, 225), pen=pg.mkPen("#999"))
+    curves = [p.plot(pen=pg.mkPen(c, width=1.5), name=n, connect="finite")
+              for n, c in zip(names, colors)]
     for c in curves:
         c.setClipToView(True)
     return w, curves
+
+
+def _set(curve, x: np.ndarray, y: np.ndarray) -> None:
+    """Hand a curve arrays it may keep (a snapshot, never a live ring view)."""
+    curve.setData(x, y, connect="finite")
 
 
 class Dashboard(QWidget):
@@ -73,10 +88,12 @@ class Dashboard(QWidget):
         self.pos_stats = RunningStats(3)
         self.att_stats = RunningStats(3)
         self.reference = "tilt"
-        self.t_origin: float | None = None
+        self.t_origin: float | None = None   # device time (s) at x = 0 of every plot
+        self.t_start: float | None = None    # host time of the Start press
         self.last_seen = {"far": -np.inf, "near": -np.inf}
         self.last_range: float | None = None
         self.samples = 0
+        self.running = False                 # set by the window at Start / Stop
         self.newest_t: float | None = None
         self._n_refresh = 0
         self._dirty = False
@@ -124,6 +141,7 @@ class Dashboard(QWidget):
         pi.scene().addItem(self.vb_z)
         pi.getAxis("right").linkToView(self.vb_z)
         pi.getAxis("right").setLabel("Z (mm)", color=COLORS[2])
+        pi.getAxis("right").enableAutoSIPrefix(False)
         self.vb_z.setXLink(pi)
         pi.removeItem(self.c_pos[2])
         self.vb_z.addItem(self.c_pos[2])
@@ -131,19 +149,32 @@ class Dashboard(QWidget):
         pi.vb.sigResized.connect(lambda: self.vb_z.setGeometry(pi.vb.sceneBoundingRect()))
         self.w_att, self.c_att = _plot("Attitude", "deg", ATT_AXES)
         dashed = [pg.mkPen(c, width=1, style=Qt.DashLine) for c in (COLORS[0], COLORS[2])]
-        self.c_tilt = [self.w_att.getPlotItem().plot(pen=p, name=f"tilt {n}")
+        self.c_tilt = [self.w_att.getPlotItem().plot(pen=p, name=f"tilt {n}", connect="finite")
                        for p, n in zip(dashed, ("pitch", "roll"))]
-        self.w_perr, self.c_perr = _plot("Position error (measured − truth)", "mm", POS_AXES)
+        # X, Y errors (≈ ±1 mm) and the Z error (≈ ±100 mm) on separate axes
+        self.w_perr, c_xy = _plot("Position error X, Y (measured − truth)", "mm", POS_AXES[:2])
+        self.w_perr_z, c_z = _plot("Range error Z (measured − truth)", "mm", POS_AXES[2:],
+                                   COLORS[2:])
+        self.c_perr = c_xy + c_z
+        perr = QWidget()
+        pl = QVBoxLayout(perr)
+        pl.setContentsMargins(0, 0, 0, 0)
+        pl.setSpacing(2)
+        pl.addWidget(self.w_perr, 3)
+        pl.addWidget(self.w_perr_z, 2)
         self.w_aerr, self.c_aerr = _plot("Attitude error (measured − reference)", "arcmin",
                                          ATT_AXES)
         self._aerr_title = ""
         grid.addWidget(self.w_pos, 0, 0)
-        grid.addWidget(self.w_perr, 0, 1)
+        grid.addWidget(perr, 0, 1)
         grid.addWidget(self.w_att, 1, 0)
         grid.addWidget(self.w_aerr, 1, 1)
         self.w_perr.setXLink(self.w_pos)
+        self.w_perr_z.setXLink(self.w_pos)
         self.w_att.setXLink(self.w_pos)
         self.w_aerr.setXLink(self.w_pos)
+        for w in (self.w_pos, self.w_perr, self.w_perr_z, self.w_att, self.w_aerr):
+            self._time_tooltip(w)
 
         self.table = QTableWidget(6, 6)
         self.table.setHorizontalHeaderLabels(["error", "unit", "n", "mean", "1σ", "max |e|"])
@@ -166,9 +197,26 @@ class Dashboard(QWidget):
         lay.addWidget(self.table_note)
 
     # ------------------------------------------------------------------ data in (GUI thread)
+    def _time_tooltip(self, w: pg.PlotWidget) -> None:
+        """Hovering a plot shows the time under the cursor since the start and as UTC."""
+        vb = w.getPlotItem().vb
+
+        def moved(pos) -> None:
+            if self.t_origin is None or not vb.sceneBoundingRect().contains(pos):
+                return
+            x = vb.mapSceneToView(pos).x()
+            utc = _dt.datetime.fromtimestamp(self.t_origin + x, _dt.timezone.utc)
+            w.setToolTip(f"t = {x:.2f} s since start\n{utc:%Y-%m-%d %H:%M:%S.%f}"[:-3] + " UTC")
+
+        w.scene().sigMouseMoved.connect(moved)
+
     def _rel(self, t: np.ndarray) -> np.ndarray:
         if self.t_origin is None:
-            self.t_origin = float(t[0])
+            t0 = self.t_start
+            # the start of the acquisition when the device clock runs on the host's
+            # epoch (the twins, most drivers); otherwise the first sample
+            self.t_origin = t0 if t0 is not None and abs(float(t[0]) - t0) < 3600 \
+                else float(t[0])
         return t - self.t_origin
 
     def add_sample(self, s: dict) -> None:
@@ -208,11 +256,13 @@ class Dashboard(QWidget):
         self.att_stats.reset()
         self._update_table()
 
-    def clear(self) -> None:
-        """Forget everything (a new acquisition)."""
+    def clear(self, t_start: float | None = None) -> None:
+        """Forget everything (a new acquisition started at host time ``t_start``, s)."""
         for r in (self.pos, self.att, self.tilt):
             r.clear()
+        self.t_start = t_start
         self.t_origin = None
+        self.last_range = None
         self.newest_t = None
         self.samples = 0
         self.last_seen = {"far": -np.inf, "near": -np.inf}
@@ -245,22 +295,29 @@ class Dashboard(QWidget):
                 "none": ("none (no measurement)", "#777")}[seg]
         self.segment.setText(f"Active segment: {text[0]}")
         self.segment.setStyleSheet(f"color: {text[1]}")
-        if self.last_range is not None:
-            self.range_label.setText(f"range Z = {self.last_range / 1000:.2f} m")
-        if self.newest_t is not None and seg != "none":
-            lag = time.time() - self.newest_t    # device clocks on the host's epoch only
-            self.lag_label.setText(f"latency {lag:.2f} s" if 0 <= lag < 3600 else "")
-            self.lag_label.setStyleSheet("color: #c62828" if lag > 1.0 else "color: #444")
+        if not self.running:
+            # nothing is measured: no latency counting up, the range marked as the last one
+            self.lag_label.setText("latency — (stopped)")
+            self.lag_label.setStyleSheet("color: #444")
+            self.range_label.setText("range: —" if self.last_range is None else
+                                     f"last range Z = {self.last_range / 1000:.2f} m (stopped)")
+        else:
+            if self.last_range is not None:
+                self.range_label.setText(f"range Z = {self.last_range / 1000:.2f} m")
+            if self.newest_t is not None and seg != "none":
+                lag = time.time() - self.newest_t    # device clocks on the host's epoch only
+                self.lag_label.setText(f"latency {lag:.2f} s" if 0 <= lag < 3600 else "")
+                self.lag_label.setStyleSheet("color: #c62828" if lag > 1.0 else "color: #444")
         if not self._dirty:
             return
         self._dirty = False
-        p = self.pos.view()
+        p = break_gaps(self.pos.snapshot(), GAP_S)
         for j, c in enumerate(self.c_pos):
-            c.setData(p[:, 0], p[:, 1 + j], skipFiniteCheck=True)
+            _set(c, p[:, 0], p[:, 1 + j])
         for j, c in enumerate(self.c_perr):     # no position reference on a real rig
             if self.simulated:
-                c.setData(p[:, 0], p[:, 4 + j], skipFiniteCheck=True)
-        a = self.att.view()
+                _set(c, p[:, 0], p[:, 4 + j])
+        a = break_gaps(self.att.snapshot(), GAP_S)
         title = ("Attitude error (measured − reference)" if len(a) else
                  "Attitude error — none yet (the near segment measures it, below 5 m)")
         if title != self._aerr_title:
@@ -268,16 +325,16 @@ class Dashboard(QWidget):
             self.w_aerr.getPlotItem().setTitle(title, color="#222", size="11pt")
         deg = 180.0 / np.pi
         for j, c in enumerate(self.c_att):
-            c.setData(a[:, 0], a[:, 1 + j] * deg, skipFiniteCheck=True)
-        tl = self.tilt.view()
+            _set(c, a[:, 0], a[:, 1 + j] * deg)
+        tl = break_gaps(self.tilt.snapshot(), GAP_S)
         for j, c in enumerate(self.c_tilt):
-            c.setData(tl[:, 0], tl[:, 1 + j] * deg, skipFiniteCheck=True)
+            _set(c, tl[:, 0], tl[:, 1 + j] * deg)
         off = 4 if self.reference == "tilt" else 7
         for j, c in enumerate(self.c_aerr):
             if self.reference == "tilt" and j == 1:       # the tilt sensor has no yaw
                 c.setData([], [])
                 continue
-            c.setData(a[:, 0], a[:, off + j] * ARCMIN, skipFiniteCheck=True)
+            _set(c, a[:, 0], a[:, off + j] * ARCMIN)
         self._n_refresh += 1
         if self._n_refresh % 5 == 1:            # numbers at 5 Hz are plenty to read
             self._update_table()

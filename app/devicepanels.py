@@ -103,6 +103,11 @@ class DevicePanel(QWidget):
             it.setTextAlignment(Qt.AlignRight | Qt.AlignVCenter)
             self.counters.setItem(r, 1, it)
 
+    def reset(self, t_start: float | None = None) -> None:
+        """A new acquisition (Start) started at host time ``t_start`` (s)."""
+        self.frame = None
+        self._new = False
+
     def take(self, frame) -> None:
         """A new frame (GUI thread, from the bridge)."""
         self.frame = frame
@@ -124,8 +129,16 @@ class LinePanel(DevicePanel):
         self.plot.setBackground("w")
         p = self.plot.getPlotItem()
         p.setTitle("raw line signal", color="#222", size="11pt")
-        p.setLabel("left", "signal", units="DN")
+        # fixed units and a fixed scale: DN (never kDN), 0 to the ADC's full scale (a
+        # 12-bit board: 4095; grows to 16 bit only if a sample exceeds it), so the axis
+        # does not rescale with every frame
+        p.setLabel("left", "signal (DN)")
         p.setLabel("bottom", "pixel u")
+        for side in ("left", "bottom"):
+            p.getAxis(side).enableAutoSIPrefix(False)
+        self.full_scale = 4095
+        p.setYRange(0, self.full_scale, padding=0.02)
+        p.vb.disableAutoRange(pg.ViewBox.YAxis)
         p.showGrid(x=True, y=True, alpha=0.25)
         p.setDownsampling(auto=True, mode="peak")
         p.setClipToView(True)
@@ -138,6 +151,7 @@ class LinePanel(DevicePanel):
         self.peak_line.hide()
         self.body.addWidget(self.plot)
         self.peak_u: float | None = None
+        self._n_pixels = 0
         bridge.on("line", self._take_if_mine, self)
         bridge.on("peaks", self._take_if_mine, self)
 
@@ -150,6 +164,12 @@ class LinePanel(DevicePanel):
         if f.kind == "line":
             from core.far.peaks import find_peaks
             y = np.asarray(f.data)
+            if len(y) and float(y.max()) > self.full_scale:
+                self.full_scale = 65535
+                self.plot.getPlotItem().setYRange(0, self.full_scale, padding=0.02)
+            if len(y) and self._n_pixels != len(y):
+                self._n_pixels = len(y)
+                self.plot.getPlotItem().setXRange(0, len(y) - 1, padding=0.01)
             self.curve.setData(np.arange(len(y), dtype=float), y.astype(float),
                                skipFiniteCheck=True)
             pk = find_peaks(y[None, :])
@@ -241,7 +261,9 @@ class TiltPanel(DevicePanel):
         p = self.plot.getPlotItem()
         p.setTitle("pitch and roll, last 60 s", color="#222", size="11pt")
         p.setLabel("left", "deg")
-        p.setLabel("bottom", "time", units="s")
+        p.setLabel("bottom", "time since start (s)")
+        for side in ("left", "bottom"):          # no "ks" after 1000 s
+            p.getAxis(side).enableAutoSIPrefix(False)
         p.showGrid(x=True, y=True, alpha=0.25)
         p.addLegend(offset=(8, 8))
         self.history = RingBuffer(1200, 3)
@@ -251,7 +273,15 @@ class TiltPanel(DevicePanel):
         self.last = None
         self.counter = None
         self._t0 = None
+        self._t_start: float | None = None
         bridge.on("tilt", self._take_batch, self)
+
+    def reset(self, t_start: float | None = None) -> None:
+        super().reset(t_start)
+        self.history.clear()
+        self._t_start = t_start
+        self._t0 = None
+        self.last = None
 
     def _on_zero(self) -> None:
         if self._zero is not None:
@@ -263,8 +293,9 @@ class TiltPanel(DevicePanel):
         if d["device"] == self.name and len(d["t"]):
             self.last = (float(d["pitch"][-1]), float(d["roll"][-1]))
             self.counter = d.get("counter")
-            if self._t0 is None:
-                self._t0 = float(d["t"][0])
+            if self._t0 is None:       # the Start press, when the device clock is the host's
+                t0, ts = float(d["t"][0]), self._t_start
+                self._t0 = ts if ts is not None and abs(t0 - ts) < 3600 else t0
             self.history.extend(np.column_stack([np.asarray(d["t"]) - self._t0,
                                                  np.degrees(d["pitch"]), np.degrees(d["roll"])]))
             self._new = True
@@ -274,7 +305,7 @@ class TiltPanel(DevicePanel):
             return
         for r, v in enumerate(self.last):
             self.values[r].setText(f"{np.degrees(v):+9.4f}")
-        h = self.history.view()
+        h = self.history.snapshot()          # a copy: the plot keeps what it is given
         for j, c in enumerate(self.curves):
             c.setData(h[:, 0], h[:, 1 + j], skipFiniteCheck=True)
         self.info.setText(f"sample {self.counter}   (after zeroing; X is the target's pitch, "

@@ -2,8 +2,13 @@
 
 :class:`RingBuffer` is a preallocated ring of rows that hands out its newest rows
 as one *contiguous view* without copying (every row is written twice, at ``i`` and
-``i + capacity``), so a plot can ``setData`` straight from it at the display rate;
-nothing is concatenated per sample (PITFALLS.md, pyqtgraph).
+``i + capacity``); nothing is concatenated per sample (PITFALLS.md, pyqtgraph).  A
+plot gets :meth:`RingBuffer.snapshot` (one copy per display refresh, not per sample),
+never the view itself: pyqtgraph keeps the arrays it is given and the next
+``extend`` would rewrite them under it (see :meth:`RingBuffer.snapshot`).
+
+:func:`break_gaps` inserts a NaN row where time jumps by more than a gap, so that a
+curve drawn with ``connect="finite"`` is not joined across a segment change.
 
 :class:`RunningStats` keeps, per axis, the count, sum, sum of squares and the largest
 |value| since the last reset, updated a batch at a time (NaN entries skipped), so the
@@ -51,12 +56,39 @@ class RingBuffer:
         start = (self.head - self.n) % self.capacity
         return self.buf[start:start + self.n]
 
+    def snapshot(self) -> np.ndarray:
+        """The rows in time order, oldest first, as a *copy* the caller may keep.
+
+        This is what a plot gets: pyqtgraph keeps the arrays handed to ``setData`` and
+        reads them again whenever it repaints (and when it clips to the view or
+        downsamples).  Once the ring is full every :meth:`extend` writes *inside* the
+        window that :meth:`view` returned, so a kept view turns into a sequence whose
+        newest rows sit at its start: time no longer increases and the curve is drawn as
+        criss-cross lines, a vertical stroke or nothing (``searchsorted`` on unsorted
+        x).  Before the ring fills the writes land beyond the view, which is why the
+        plots were right for the first ``capacity`` rows only.
+        """
+        return self.view().copy()
+
     def last(self) -> np.ndarray | None:
         return None if self.n == 0 else self.buf[(self.head - 1) % self.capacity]
 
     def clear(self) -> None:
         self.buf[:] = np.nan
         self.head = self.n = self.total = 0
+
+
+def break_gaps(rows: np.ndarray, gap_s: float, tcol: int = 0) -> np.ndarray:
+    """``rows`` (sorted by column ``tcol``) with a row of NaN values (time kept, so the
+    time column stays sorted) after every step in time larger than ``gap_s``."""
+    if len(rows) < 2:
+        return rows
+    jump = np.flatnonzero(np.diff(rows[:, tcol]) > gap_s) + 1
+    if not len(jump):
+        return rows
+    filler = np.full((len(jump), rows.shape[1]), np.nan)
+    filler[:, tcol] = rows[jump - 1, tcol]
+    return np.insert(rows, jump, filler, axis=0)
 
 
 class RunningStats:

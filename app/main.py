@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import sys
+import time
 from pathlib import Path
 
 from PySide6.QtCore import QTimer
@@ -157,8 +158,12 @@ class MainWindow(QMainWindow):
     def start(self) -> None:
         if self.acq.running:
             return
-        self.dashboard.clear()
+        t_start = time.time()
+        self.dashboard.clear(t_start=t_start)
+        for p in self.panels.values():
+            p.reset(t_start)
         self.acq.start()
+        self.dashboard.running = True
         if self.record_box.isChecked():
             self._start_recording()
         self.act_start.setEnabled(False)
@@ -167,6 +172,7 @@ class MainWindow(QMainWindow):
 
     def stop(self) -> float:
         t = self.acq.stop()
+        self.dashboard.running = False
         self.act_start.setEnabled(True)
         self.act_stop.setEnabled(False)
         self.rec_status.setText("")

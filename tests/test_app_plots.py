@@ -1,0 +1,131 @@
+"""Dashboard plots stay right after the ring buffers wrap (issue 14, item 1).
+
+The rings are small here (50 rows) and wrapped many times while the widget paints
+between refresh and the next data: the curves must hold exactly the rows handed at the
+last refresh, in time order, whatever arrived since."""
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pytestqt")
+
+from app.dashboard import Dashboard  # noqa: E402
+from app.livedata import RingBuffer, break_gaps  # noqa: E402
+from app.qtbridge import Bridge  # noqa: E402
+
+T0 = 1.7973524e9          # a device time stamp on the host's epoch (s)
+
+
+def _far(t):
+    k = len(t)
+    pos = np.column_stack([t - T0, -(t - T0), 10000 + (t - T0)])
+    nan = np.full((k, 3), np.nan)
+    err = np.column_stack([np.full(k, 0.5), np.full(k, -0.5), np.full(k, 120.0)])
+    return {"segment": "far", "t": t, "pos": pos, "att": nan, "pos_err": err,
+            "att_err_tilt": nan, "att_err_truth": nan}
+
+
+def _near(t):
+    k = len(t)
+    s = _far(t)
+    s.update(segment="near", att=np.full((k, 3), 0.01), att_err_tilt=np.full((k, 3), 1e-4),
+             att_err_truth=np.full((k, 3), 1e-4))
+    return s
+
+
+@pytest.fixture
+def dash(qtbot):
+    d = Dashboard(Bridge(), simulated=True, capacity=50)
+    qtbot.addWidget(d)
+    d.resize(1100, 700)
+    d.show()
+    d.clear(t_start=T0)
+    d.running = True
+    return d
+
+
+def test_curves_hold_the_refreshed_rows_after_many_wraps(dash):
+    d, n = dash, 0
+    for _ in range(40):                       # 40 × 14 rows through a 50-row ring: 11 wraps
+        t = T0 + (n + np.arange(7)) * 0.01
+        n += 7
+        d.add_sample(_far(t))
+        d.refresh()
+        shown = d.pos.view().copy()
+        t = T0 + (n + np.arange(7)) * 0.01
+        n += 7
+        d.add_sample(_far(t))                 # data arrive before the next paint
+        d.grab()                              # paint (clip to view, downsampling)
+        for j, c in enumerate(d.c_pos):
+            x, y = c.xData, c.yData
+            assert np.all(np.diff(x) > 0), "time not increasing along the curve"
+            assert np.array_equal(x, shown[:, 0]) and np.array_equal(y, shown[:, 1 + j])
+            xd, yd = c.getData()              # what is drawn after clipping/downsampling
+            assert np.all(np.diff(xd) >= 0)
+    assert d.pos.total == n and d.pos.n == 50
+
+
+def test_time_axis_seconds_since_start_and_no_si_prefix(dash, qtbot):
+    d = dash
+    t = T0 + 2000.0 + np.arange(20) * 0.05      # 2000 s into the run
+    d.add_sample(_far(t))
+    d.refresh()
+    d.grab()
+    x = d.c_pos[0].xData
+    assert x[0] == pytest.approx(2000.0) and x[-1] < 2001.0
+    for w in (d.w_pos, d.w_perr, d.w_perr_z, d.w_att, d.w_aerr):
+        ax = w.getPlotItem().getAxis("bottom")
+        assert ax.autoSIPrefixScale == 1.0 and "since start (s)" in ax.labelText
+        assert "k" not in ax.labelUnitPrefix
+    # the tooltip gives the absolute time: the origin is the Start press
+    assert d.t_origin == T0
+
+
+def test_xy_and_z_errors_on_separate_axes(dash):
+    d = dash
+    d.add_sample(_far(T0 + np.arange(30) * 0.02))
+    d.refresh()
+    d.w_perr.getPlotItem().vb.autoRange()
+    d.w_perr_z.getPlotItem().vb.autoRange()
+    (_, _), (y0, y1) = d.w_perr.getPlotItem().vb.viewRange()
+    (_, _), (z0, z1) = d.w_perr_z.getPlotItem().vb.viewRange()
+    assert y1 < 5 and y0 > -5                 # ±0.5 mm readable
+    assert z0 < 120 < z1
+
+
+def test_no_line_across_a_gap(dash):
+    d = dash
+    d.add_sample(_near(T0 + np.arange(10) * 0.04))
+    d.add_sample(_near(T0 + 70 + np.arange(10) * 0.04))     # 70 s later (far in between)
+    d.refresh()
+    y = d.c_att[0].yData
+    assert np.isnan(y).sum() == 1 and len(y) == 21
+    assert d.c_att[0].opts["connect"] == "finite"
+
+
+def test_break_gaps_keeps_time_sorted():
+    r = np.column_stack([[0, 1, 5, 6, 20.0], [1, 2, 3, 4, 5.0]])
+    b = break_gaps(r, 2.0)
+    assert b.shape == (7, 2) and np.all(np.diff(b[:, 0]) >= 0)
+    assert np.isnan(b[:, 1]).sum() == 2
+
+
+def test_snapshot_is_a_copy():
+    rb = RingBuffer(4, 1)
+    rb.extend(np.arange(4.0)[:, None])
+    s, v = rb.snapshot(), rb.view()
+    rb.extend([[9.0]])
+    assert s[:, 0].tolist() == [0, 1, 2, 3] and v[0, 0] == 9.0    # the view was rewritten
+
+
+def test_stopped_dashboard_does_not_count_latency(dash):
+    d = dash
+    import time
+    t = time.time() - np.arange(5)[::-1] * 0.01
+    d.add_sample(_far(t))
+    d.refresh()
+    assert d.lag_label.text().startswith("latency ") and "stopped" not in d.lag_label.text()
+    d.running = False
+    d.refresh()
+    assert d.lag_label.text() == "latency — (stopped)"
+    assert "(stopped)" in d.range_label.text() and d.range_label.text().startswith("last range")
