@@ -179,6 +179,10 @@ class Acquisition:
         self.recording: Recording | None = None
         self._opened = False
         self.t0: float | None = None
+        self.t_stopped: float | None = None     # host time of the last Stop
+        #: the drivers' own counters at Start (they live as long as the device): the
+        #: figures shown are this acquisition's only
+        self._baseline: dict[str, dict] = {}
         self.last_stop_s: float | None = None
         self._stats: dict = {}
 
@@ -213,6 +217,8 @@ class Acquisition:
         self._own_queues = []
         self.far = self._far_pipeline(eng)
         self.near = self._near_pipeline(eng)
+        self._baseline = {d.name: dict(d.counters()) for d in self.rig.devices}
+        self._stats = {}
         self.t0 = time.time()
         self.engine = eng
         eng.start()
@@ -226,6 +232,7 @@ class Acquisition:
         for p in self._pipes:
             p.abandon = abandon
         t = eng.stop()
+        self.t_stopped = time.time()
         for q in self._own_queues:          # after the engine: nothing more is queued
             q.close(10.0)
         self._stats = self._with_queues(self._safe_stats(eng))
@@ -260,14 +267,27 @@ class Acquisition:
                 self.recording.sink.append(section, group, cols, units)
 
     # ------------------------------------------------------------------ counters
-    @staticmethod
-    def _safe_stats(eng) -> dict:
+    def _safe_stats(self, eng) -> dict:
         for _ in range(3):   # counters are plain dicts updated by the device threads
             try:
-                return eng.stats()
+                return self._since_start(eng, eng.stats())
             except RuntimeError:
                 continue
         return {}
+
+    def _since_start(self, eng, st: dict) -> dict:
+        """The drivers' counters minus their values at Start (the engine's own counters
+        are per engine already)."""
+        for name, base in self._baseline.items():
+            c = st.get(name)
+            if c is None:
+                continue
+            own = eng.counts.get(name, {})
+            for k, v0 in base.items():
+                if k not in own and isinstance(c.get(k), (int, float)) and \
+                        isinstance(v0, (int, float)):
+                    c[k] = c[k] - v0
+        return st
 
     def stats(self) -> dict:
         """The engine's counters (the last run's after a stop)."""

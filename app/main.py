@@ -43,7 +43,10 @@ from app.qtbridge import Bridge
 
 DISPLAY_HZ = 25
 STATS_HZ = 2
-LOSS_COUNTERS = ("missing", "ring_dropped", "crc_error", "truncated", "bad_header", "timeouts")
+#: frames lost before the host had them (the drivers' counters) ...
+DEVICE_LOSSES = ("missing", "crc_error", "truncated", "bad_header", "timeouts")
+#: ... and frames the host had but dropped because the dispatcher fell behind
+LOSS_COUNTERS = DEVICE_LOSSES + ("ring_dropped",)
 
 
 def default_session_path() -> str:
@@ -61,6 +64,8 @@ class MainWindow(QMainWindow):
         self.resize(1400, 900)
         self.close_stop_s: float | None = None
         self._closed = False
+        self.frames_delivered = self.frames_dropped = self.pipeline_dropped = 0
+        self.frames_lost_device = self.frames_ring_dropped = 0
         self.acq.open()
 
         self.tabs = QTabWidget()
@@ -159,6 +164,11 @@ class MainWindow(QMainWindow):
         if self.acq.running:
             return
         t_start = time.time()
+        if self.acq.t_stopped is not None:
+            gap = t_start - self.acq.t_stopped
+            self._log_line(t_start, "app", "info",
+                           f"acquisition stopped {gap:.1f} s: frames the devices made "
+                           "meanwhile were not asked for (not losses); counters restart at 0")
         self.dashboard.clear(t_start=t_start)
         for p in self.panels.values():
             p.reset(t_start)
@@ -211,22 +221,31 @@ class MainWindow(QMainWindow):
         st = self.acq.stats()
         if not st:
             return
-        frames = drops = 0
+        frames = lost = ring = 0
         for name, c in st.items():
             if name == "engine":
                 continue
             frames += int(c.get("delivered", 0))
-            drops += sum(int(c.get(k, 0) or 0) for k in LOSS_COUNTERS)
+            lost += sum(int(c.get(k, 0) or 0) for k in DEVICE_LOSSES)
+            ring += int(c.get("ring_dropped", 0) or 0)
             if name in self.panels:
                 self.panels[name].update_stats(c)
         run = "acquiring" if self.acq.running else "stopped"
-        self.frames_delivered, self.frames_dropped = frames, drops
+        self.frames_delivered, self.frames_dropped = frames, lost + ring
+        self.frames_lost_device, self.frames_ring_dropped = lost, ring
         eng = st.get("engine", {})
         self.pipeline_dropped = sum(int(v) for k, v in eng.items()
                                     if k.startswith("subscriber.") and k.endswith(".dropped_items"))
-        self.status.setText(f"{run}   frames {frames}   drops {drops}   "
-                            f"pipeline skipped {self.pipeline_dropped}   "
+        self.status.setText(f"{run}   frames delivered {frames}   lost {lost + ring}   "
+                            f"not processed {self.pipeline_dropped}   "
                             f"dashboard samples {self.dashboard.samples}   events {self.n_events}")
+        self.status.setToolTip(
+            "Since the last Start.\n"
+            f"frames delivered: frames the devices gave the host ({frames})\n"
+            f"lost: frames missing from the devices' counter sequences, corrupt or timed "
+            f"out ({lost}) plus frames the host dropped when its rings were full ({ring})\n"
+            f"not processed: measurement batches the pipelines skipped because the CPU fell "
+            f"short ({self.pipeline_dropped}); the raw data are still recorded")
 
     def _on_event(self, ev) -> None:
         self.n_events += 1
@@ -234,8 +253,11 @@ class MainWindow(QMainWindow):
             new = ev.data.get("new") if hasattr(ev, "data") else None
             if new:
                 self.panels[ev.device].set_state(new)
-        t = _dt.datetime.fromtimestamp(ev.t).strftime("%H:%M:%S.%f")[:-3]
-        self.events.appendPlainText(f"{t}  {ev.device:<6} {ev.kind:<8} {ev.message}")
+        self._log_line(ev.t, ev.device, ev.kind, ev.message)
+
+    def _log_line(self, t: float, device: str, kind: str, message: str) -> None:
+        ts = _dt.datetime.fromtimestamp(t).strftime("%H:%M:%S.%f")[:-3]
+        self.events.appendPlainText(f"{ts}  {device:<6} {kind:<8} {message}")
 
     # ------------------------------------------------------------------ teardown
     def shutdown(self) -> float:

@@ -62,6 +62,11 @@ class _Paced(Device):
             time.sleep(wait)
         return True
 
+    def close(self) -> None:
+        """Close on purpose: frames until the next open were not asked for (not missing)."""
+        super().close()
+        self._last = None
+
     def _count(self, counter: int) -> None:
         gap = counter_gap(self._last, counter)
         if gap > 0:

@@ -159,6 +159,13 @@ class LineBoard(Device):
             self._last_counter = (first - 1) & 0xFFFFFFFF
         self._last_frame_t = time.monotonic()
 
+    def close(self) -> None:
+        """Close on purpose (the acquisition stopped): the frames the board makes until the
+        next START were never asked for, so the counter sequence starts afresh at the next
+        connection (a lost connection keeps it: those frames are real losses)."""
+        super().close()
+        self._last_counter = None
+
     def _close(self) -> None:
         port, self.port = self.port, None
         if port is not None:
