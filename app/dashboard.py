@@ -59,7 +59,7 @@ def _plot(title: str, ylabel: str, names, colors=COLORS) -> tuple[pg.PlotWidget,
     p.setClipToView(True)
     p.setDownsampling(auto=True, mode="peak")
     # an opaque legend box with dark text: readable over the curves
-    p.addLegend(offset=(8, 8), labelTextSize="9pt", labelTextColor="#111",
+    p.addLegend(offset=(8, 4), labelTextSize="9pt", labelTextColor="#111", colCount=3,
                 brush=pg.mkBrush(255, 255, 255, 225), pen=pg.mkPen("#999"))
     curves = [p.plot(pen=pg.mkPen(c, width=1.5), name=n, connect="finite")
               for n, c in zip(names, colors)]
@@ -169,6 +169,8 @@ class Dashboard(QWidget):
         grid.addWidget(perr, 0, 1)
         grid.addWidget(self.w_att, 1, 0)
         grid.addWidget(self.w_aerr, 1, 1)
+        grid.setRowStretch(0, 1)
+        grid.setRowStretch(1, 1)
         self.w_perr.setXLink(self.w_pos)
         self.w_perr_z.setXLink(self.w_pos)
         self.w_att.setXLink(self.w_pos)
