@@ -199,7 +199,7 @@ class SimWallCamera(_Paced):
                 if self.trigger.t_start is None:      # the other cameras are not armed yet
                     time.sleep(min(timeout, 0.005))
                     return []
-                start = max(now, self.trigger.t_start)
+                start = self.trigger.t_start      # the same first frame for every camera
             self._next = int(np.floor((start - self.epoch) * fps)) + 1
         due = self.epoch + self._next / fps
         if due - now > timeout:

@@ -51,7 +51,8 @@ def test_live_session_attitude_within_a_minute_of_the_turntable(live):
     # frame pairs: the two cameras share counters and trigger times
     assert np.all(np.diff(s.streams["spots"]["frame"]) >= 1)
     summary = json.loads((out / "acquisition.json").read_text())
-    assert summary["beams"]["solved"] == int(np.sum(s.results["attitude"]["valid"])) >= 0.95 * n
+    assert summary["beams"]["solved"] == int(np.sum(s.results["attitude"]["valid"])) >= 0.95 * n, \
+        (summary["beams"], {k: summary["devices"][k].get("missing") for k in ("wall1", "wall2")})
     assert summary["devices"]["turntable"].get("checksum_error", 0) == 0
 
 
