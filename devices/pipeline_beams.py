@@ -6,7 +6,8 @@ cameras share a trigger, so their frames share counters and form one
 camera's image, keeping each spot's id (1–4) by continuity from the rig's
 ``spot_start``, then maps the batch of spot pixels through each wall's calibration
 and ``plane_to_world`` into the world and solves the attitude from the two beam
-lines — the ``measure beams`` chain of the core, vectorised over the batch.
+lines — the ``measure beams`` chain of the core
+(:func:`core.system_a.chain.measure_attitude`), vectorised over the batch.
 Results go to ``on_result`` as columns: ``t`` (s, the trigger time), ``frame``
 (counter), ``u``, ``v`` ``(n, 4)`` px (NaN: spot not found), ``pitch``, ``yaw``,
 ``roll`` (rad, world → body; NaN when unsolvable), ``valid``.
@@ -24,9 +25,7 @@ from typing import Callable, Mapping
 
 import numpy as np
 
-from core.geometry.rotation import matrix_to_euler
-from core.session.pipeline_beams import spots_world
-from core.system_a import beams as beams_mod
+from core.system_a.chain import measure_attitude, rig_from_dict
 
 
 class WindowTracker:
@@ -78,7 +77,8 @@ class BeamsPipeline:
                  on_result: Callable[[dict], None] | None = None, method: str = "optimal"):
         self.rig = rig
         self.calibrations = calibrations
-        self.body = beams_mod.check_body_beams(rig["beams"])
+        self.chain_rig = rig_from_dict(rig, calibrations)   # the System A chain's rig
+        self.body = self.chain_rig.body_beams
         self.method = method
         self.on_result = on_result
         start = rig["spot_start"]
@@ -116,17 +116,12 @@ class BeamsPipeline:
         self.stats["sets"] += len(sets)
         self.stats["incomplete"] += sum(not s.complete for s in sets)
         u, v = self.detect(sets)
-        P = spots_world(u, v, self.calibrations, self.rig)
-        bad = beams_mod.degenerate_samples(P)
-        ang = np.full((len(sets), 3), np.nan)
-        if np.any(~bad):
-            ang[~bad] = matrix_to_euler(beams_mod.attitude(P[~bad], self.body, self.method))
-        self.stats["not_solved"] += int(bad.sum())
-        self.stats["solved"] += int((~bad).sum())
+        m = measure_attitude(self.chain_rig, np.stack([u, v], axis=-1), self.method)
+        self.stats["not_solved"] += m.n_left_out
+        self.stats["solved"] += int(m.valid.sum())
         return {"t": np.array([s.t for s in sets]),
                 "frame": np.array([s.counter for s in sets], np.int64),
-                "u": u, "v": v, "pitch": ang[:, 0], "yaw": ang[:, 1], "roll": ang[:, 2],
-                "valid": (~bad).astype(np.uint8)}
+                "u": u, "v": v, **m.attitude.columns(), "valid": m.valid.astype(np.uint8)}
 
     def __call__(self, sets: list) -> None:
         r = self.process(sets)
