@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-RATES = (25, 50, 100)
+RATES = (25, 50, 75, 100)
 
 
 def _load() -> str:
@@ -127,7 +127,9 @@ def run() -> str:
         f"Highest rate carried with nothing lost in this run: **{carried or 'none'} fps** "
         "(the goal is 100 fps, the paper's high-speed cameras). On 2 cores a load average "
         "above ~2 means other work competes with the twins' clocks and the pipeline; "
-        "the losses are then counted, never silent.",
+        "the losses are then counted, never silent. The simulated rig's default "
+        "(`resources/rig_system_a.json`) is 50 fps: below that limit, with a margin for the "
+        "shared machine's swings in load.",
         "",
         f"Render of one frame by the twin into its shared-memory slot (wall + noise bank + two "
         f"spot patches): **{render_ms:.2f} ms**. Handing a frame on: as a view of the slot "
