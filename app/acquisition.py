@@ -143,7 +143,9 @@ class Recording:
         p = free_path(path)
         self.path = str(p)
         p.parent.mkdir(parents=True, exist_ok=True)
-        self.rec = SessionRecorder(p, "acquisition", config=acq.cfg.raw,
+        from devices.rig_beams import session_kind
+        kind, config = session_kind(acq.cfg)     # a System A rig records a "beams" session
+        self.rec = SessionRecorder(p, kind, config=config,
                                    title=f"posemeter gui acquisition on {acq.cfg.name}",
                                    provenance={"command": "posemeter gui",
                                                "rig_file": acq.cfg.path})
@@ -217,6 +219,11 @@ class Acquisition:
         self._own_queues = []
         self.far = self._far_pipeline(eng)
         self.near = self._near_pipeline(eng)
+        self.system_a = None
+        if self.cfg.raw.get("beams"):            # System A: app/systema.py
+            from app.systema import SystemALive
+            self.system_a = SystemALive(self, eng, self.post, self._append, self.queue_batches)
+            self._own_queues.append(self.system_a.queue)
         self._baseline = {d.name: dict(d.counters()) for d in self.rig.devices}
         self._stats = {}
         self.t0 = time.time()

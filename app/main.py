@@ -72,10 +72,19 @@ class MainWindow(QMainWindow):
         self.setCentralWidget(self.tabs)
         self.dashboard = Dashboard(self.bridge, simulated=self.acq.simulated)
         self.tabs.addTab(self.dashboard, "Dashboard")
+        self.system_a = None
+        if self.acq.cfg.raw.get("beams"):        # a System A rig: its dashboard first
+            from app.systema_dashboard import SystemADashboard
+            self.system_a = SystemADashboard(self.bridge)
+            self.tabs.insertTab(0, self.system_a, "System A")
+            self.tabs.setCurrentIndex(0)
         self.device_tabs = QTabWidget()
         self.panels: dict[str, object] = {}
         for d in self.acq.rig.devices:
-            if d.KIND == "tilt" or d.name in [s.name for s in self.acq.cfg.devices
+            p = self._system_a_panel(d)
+            if p is not None:
+                pass
+            elif d.KIND == "tilt" or d.name in [s.name for s in self.acq.cfg.devices
                                                if s.type == "tilt"]:
                 p = TiltPanel(d.name, self.bridge, self.acq.zero_tilt)
             elif any(s.name == d.name and s.type == "linecam" for s in self.acq.cfg.devices):
@@ -112,6 +121,18 @@ class MainWindow(QMainWindow):
         self.stats_timer.start()
         if autostart:
             self.start()
+
+    def _system_a_panel(self, d):
+        """The panel of a System A device (wall camera, turntable), else None."""
+        spec = next((s for s in self.acq.cfg.devices if s.name == d.name), None)
+        if spec is None or spec.type not in ("wallcam", "turntable"):
+            return None
+        from app.systema_dashboard import TurntablePanel, WallCameraPanel
+        if spec.type == "turntable":
+            return TurntablePanel(d.name, self.bridge)
+        marks = getattr(self.acq.rig.scene, "feature_uv", None)
+        return WallCameraPanel(d.name, self.bridge, device=d,
+                               marks_uv=marks(d.name) if marks is not None and spec.sim else None)
 
     def _add_optional_tabs(self) -> None:
         from app.reportview import ReportView
@@ -170,6 +191,8 @@ class MainWindow(QMainWindow):
                            f"acquisition stopped {gap:.1f} s: frames the devices made "
                            "meanwhile were not asked for (not losses); counters restart at 0")
         self.dashboard.clear(t_start=t_start)
+        if self.system_a is not None:
+            self.system_a.clear(t_start)
         for p in self.panels.values():
             p.reset(t_start)
         self.acq.start()
@@ -213,6 +236,8 @@ class MainWindow(QMainWindow):
     # ------------------------------------------------------------------ timers and events
     def _refresh(self) -> None:
         self.dashboard.refresh()
+        if self.system_a is not None:
+            self.system_a.refresh()
         w = self.device_tabs.currentWidget()
         if w is not None and self.tabs.currentWidget() is self.device_tabs:
             w.refresh()

@@ -210,9 +210,8 @@ def _run(args: argparse.Namespace) -> int:
         from core.session import SessionRecorder
         if tmp.exists():
             tmp.unlink()
-        beams = cfg.raw.get("beams")
-        kind, config = ("beams", {"rig": beams, "method": beams.get("method", "optimal"),
-                                  "acquisition": cfg.raw}) if beams else ("acquisition", cfg.raw)
+        from devices.rig_beams import session_kind
+        kind, config = session_kind(cfg)
         rec = SessionRecorder(tmp, kind, config=config,
                               title=f"acquisition on {cfg.name}",
                               provenance={"command": " ".join(sys.argv)})

@@ -112,6 +112,16 @@ def beams_rig(cfg) -> dict | None:
     return cfg.raw.get("beams")
 
 
+def session_kind(cfg) -> tuple[str, dict]:
+    """Kind and ``config`` of the session a rig records: ``beams`` (System A: the
+    ``measure beams`` rig, the method and the whole rig file, so that report and replay
+    take it) or ``acquisition`` (the rig file)."""
+    b = beams_rig(cfg)
+    if b:
+        return "beams", {"rig": b, "method": b.get("method", "optimal"), "acquisition": cfg.raw}
+    return "acquisition", cfg.raw
+
+
 class BeamsLive:
     """System A on the engine: the pipeline on the aligned wall-camera pairs, the
     turntable as the reference, everything into the session sink (kind ``beams``):

@@ -1,0 +1,291 @@
+"""System A dashboard and wall-camera panels (Qt).
+
+:class:`SystemADashboard`: the measured attitude and the turntable against time, the
+error per axis in arcminutes against time, a table of the running mean / 1σ / max per
+axis (seed 000 Table 2's columns), the estimated fixed turntable misalignment and a
+button that removes it from the errors and the statistics.  Data come from the bridge
+(kind ``beams``, :mod:`app.systema`); the main window's display timer calls
+:meth:`SystemADashboard.refresh`; statistics are recomputed at most twice a second.
+
+:class:`WallCameraPanel`: a :class:`app.devicepanels.CameraPanel` that draws the spots
+the pipeline found (kind ``spots``) with their ids, the wall's nine feature marks (where
+known: the simulated rig's scene), and has exposure and gain controls; the frame rate
+and the losses are shown beside them and in the counters table.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pyqtgraph as pg
+from PySide6.QtCore import Qt
+from PySide6.QtGui import QFont
+from PySide6.QtWidgets import (
+    QDoubleSpinBox,
+    QHBoxLayout,
+    QHeaderView,
+    QLabel,
+    QPushButton,
+    QTableWidget,
+    QTableWidgetItem,
+    QVBoxLayout,
+    QWidget,
+)
+
+from app.dashboard import ATT_AXES, COLORS, _plot, _set
+from app.devicepanels import CameraPanel, DevicePanel
+from app.qtbridge import Bridge
+from app.systema import AttitudeErrors
+
+STATS_EVERY_S = 0.5
+
+
+class SystemADashboard(QWidget):
+    def __init__(self, bridge: Bridge, capacity: int = 20000, parent: QWidget | None = None):
+        super().__init__(parent)
+        self.data = AttitudeErrors(capacity)
+        self.remove_misalignment = False
+        self.t_origin: float | None = None
+        self.samples = 0
+        self._dirty = False
+        self._last_stats = 0.0
+        self.table_values: dict = {}
+        self.misalignment_deg: np.ndarray | None = None
+        self._build()
+        bridge.on("beams", self.add, self)
+
+    def _build(self) -> None:
+        top = QHBoxLayout()
+        f = QFont()
+        f.setPointSize(13)
+        f.setBold(True)
+        title = QLabel("System A — attitude from two laser-beam lines vs the turntable")
+        title.setFont(f)
+        top.addWidget(title)
+        top.addStretch(1)
+        self.mis_label = QLabel("misalignment: —")
+        self.mis_label.setToolTip("fixed world → turntable-base rotation estimated from the "
+                                  "series (R_meas ≈ R_turntable · Q), as Euler angles")
+        top.addWidget(self.mis_label)
+        self.remove_btn = QPushButton("Remove misalignment")
+        self.remove_btn.setCheckable(True)
+        self.remove_btn.toggled.connect(self._toggle)
+        top.addWidget(self.remove_btn)
+        self.att_plot, self.att_curves = _plot("Attitude (measured, solid; turntable, dashed)",
+                                               "angle (°)", ATT_AXES)
+        p = self.att_plot.getPlotItem()
+        self.ref_curves = [p.plot(pen=pg.mkPen(c, width=1, style=Qt.DashLine), connect="finite")
+                           for c in COLORS]
+        self.err_plot, self.err_curves = _plot("Error against the turntable", "error (′)",
+                                               ATT_AXES)
+        self.table = QTableWidget(3, 5)
+        self.table.setHorizontalHeaderLabels(["axis", "mean (′)", "1σ (′)", "max |e| (′)", "n"])
+        self.table.verticalHeader().setVisible(False)
+        self.table.setEditTriggers(QTableWidget.NoEditTriggers)
+        self.table.horizontalHeader().setSectionResizeMode(QHeaderView.Stretch)
+        self.table.setMaximumHeight(120)
+        for r, a in enumerate(ATT_AXES):
+            self.table.setItem(r, 0, QTableWidgetItem(a))
+        self.caption = QLabel("raw errors (misalignment included)")
+        lay = QVBoxLayout(self)
+        lay.addLayout(top)
+        lay.addWidget(self.att_plot, 2)
+        lay.addWidget(self.err_plot, 2)
+        lay.addWidget(self.caption)
+        lay.addWidget(self.table)
+
+    # ------------------------------------------------------------------ data
+    def add(self, s: dict) -> None:
+        t = np.asarray(s["t"], float)
+        if not len(t):
+            return
+        if self.t_origin is None:
+            self.t_origin = float(t[0])
+        self.data.add(t, s["att"], s["ref"])
+        self.samples += len(t)
+        self._dirty = True
+
+    def clear(self, t_start: float | None = None) -> None:
+        self.data.clear()
+        self.t_origin = None
+        self.samples = 0
+        self._dirty = True
+
+    def _toggle(self, on: bool) -> None:
+        self.remove_misalignment = on
+        self.caption.setText("errors with the estimated misalignment removed" if on
+                             else "raw errors (misalignment included)")
+        self._last_stats = 0.0
+        self._dirty = True
+
+    # ------------------------------------------------------------------ display
+    def refresh(self) -> None:
+        if not self._dirty or len(self.data) == 0:
+            return
+        self._dirty = False
+        d = self.data.series()
+        x = d[:, 0] - (self.t_origin or 0.0)
+        for j in range(3):
+            _set(self.att_curves[j], x, np.degrees(d[:, 1 + j]))
+            _set(self.ref_curves[j], x, np.degrees(d[:, 4 + j]))
+        now = time.monotonic()
+        if now - self._last_stats < STATS_EVERY_S:
+            self._dirty = True              # the statistics follow at the next turn
+            return
+        self._last_stats = now
+        t, e, table, q = self.data.errors(self.remove_misalignment, d)
+        for j in range(3):
+            _set(self.err_curves[j], t - (self.t_origin or 0.0), e[:, j])
+        self.table_values = {a: table[a] for a in ATT_AXES}
+        for r, a in enumerate(ATT_AXES):
+            st = table[a]
+            for c, v in enumerate((st.mean, st.std, st.max_abs), start=1):
+                it = QTableWidgetItem("—" if not np.isfinite(v) else f"{v:+.3f}" if c == 1
+                                      else f"{v:.3f}")
+                it.setTextAlignment(Qt.AlignRight | Qt.AlignVCenter)
+                self.table.setItem(r, c, it)
+            self.table.setItem(r, 4, QTableWidgetItem(str(st.n)))
+        self.misalignment_deg = q
+        if q is not None:
+            m = q * 60
+            self.mis_label.setText(f"misalignment: pitch {m[0]:+.2f}′  yaw {m[1]:+.2f}′  "
+                                   f"roll {m[2]:+.2f}′")
+
+
+class WallCameraPanel(CameraPanel):
+    """A wall camera: live image, the tracked spots with ids, the feature marks, exposure
+    and gain, frame rate and losses."""
+
+    def __init__(self, name: str, bridge: Bridge, device=None, marks_uv=None,
+                 parent: QWidget | None = None):
+        super().__init__(name, bridge, parent)
+        self.device = device
+        self.spots = pg.ScatterPlotItem(size=22, pen=pg.mkPen("#00c853", width=2), brush=None,
+                                        symbol="o")
+        self.vb.addItem(self.spots)
+        self.labels: list = []
+        self.marks = pg.ScatterPlotItem(size=14, pen=pg.mkPen("#ffab00", width=1.5),
+                                        brush=None, symbol="+")
+        self.vb.addItem(self.marks)
+        uv = np.zeros((0, 2)) if marks_uv is None else np.asarray(marks_uv, float).reshape(-1, 2)
+        if len(uv):
+            self.marks.setData(uv[:, 0], uv[:, 1])
+        self.blobs.setVisible(False)          # the spots come from the System A pipeline
+        self.spot_uv: dict = {}
+        controls = QHBoxLayout()
+        self.exposure = self._spin(controls, "exposure (µs)", "exposure", 1, 1e6)
+        self.gain = self._spin(controls, "gain", "gain", 0.1, 64)
+        controls.addStretch(1)
+        self.rate = QLabel("")
+        controls.addWidget(self.rate)
+        self.body.addLayout(controls)
+        self._last = (None, None)
+        bridge.on("spots", self._take_spots, self)
+
+    def _spin(self, lay, label: str, param: str, lo: float, hi: float):
+        lay.addWidget(QLabel(label))
+        sb = QDoubleSpinBox()
+        sb.setRange(lo, hi)
+        sb.setDecimals(1)
+        if self.device is not None and param in self.device.params:
+            v = self.device.params[param]
+            sb.setValue(float(v) if v is not None else lo)
+            sb.valueChanged.connect(lambda v, p=param: self.device.configure(**{p: float(v)}))
+        else:
+            sb.setEnabled(False)
+        lay.addWidget(sb)
+        return sb
+
+    def _take_spots(self, spots: dict) -> None:
+        s = spots.get(self.name)
+        if s is not None:
+            self.spot_uv = dict(zip(s["ids"], s["uv"]))
+
+    def draw(self, f) -> None:
+        img = np.asarray(f.data)
+        self.image.setImage(img, autoLevels=False, levels=(0, 255))
+        ok = {k: uv for k, uv in self.spot_uv.items() if np.all(np.isfinite(uv))}
+        pts = np.array(list(ok.values())).reshape(-1, 2)
+        self.spots.setData(pts[:, 0], pts[:, 1]) if len(pts) else self.spots.setData([], [])
+        for lab in self.labels:
+            self.vb.removeItem(lab)
+        self.labels = []
+        for k, (u, v) in ok.items():
+            lab = pg.TextItem(f"spot {k}", color="#00e676", anchor=(0, 1))
+            lab.setPos(u + 12, v - 12)
+            self.vb.addItem(lab)
+            self.labels.append(lab)
+        cen = "  ".join(f"{k}: ({u:.2f}, {v:.2f})" for k, (u, v) in ok.items())
+        self.info.setText(f"frame {f.counter}   {img.shape[1]}×{img.shape[0]} px   spots {cen}")
+
+    def update_stats(self, c: dict) -> None:
+        super().update_stats(c)
+        now, n = time.monotonic(), int(c.get("frames", 0))
+        t0, n0 = self._last
+        if t0 is not None and now > t0:
+            lost = int(c.get("missing", 0)) + int(c.get("ring_dropped", 0))
+            self.rate.setText(f"{(n - n0) / (now - t0):.1f} fps   lost {lost}")
+        self._last = (now, n)
+
+
+
+class TurntablePanel(DevicePanel):
+    """The turntable controller: counters, and its newest angles (from the ``beams``
+    batches, interpolated at the frame times)."""
+
+    def __init__(self, name: str, bridge: Bridge, parent: QWidget | None = None):
+        super().__init__(name, "turntable", parent)
+        self.angles = QLabel("angles: —")
+        f = QFont("monospace")
+        f.setStyleHint(QFont.Monospace)
+        f.setPointSize(14)
+        self.angles.setFont(f)
+        self.body.addWidget(self.angles)
+        self.body.addStretch(1)
+        bridge.on("beams", self._take_beams, self)
+
+    def _take_beams(self, s: dict) -> None:
+        ref = np.asarray(s["ref"], float)
+        ok = np.all(np.isfinite(ref), axis=1)
+        if ok.any():
+            p, y, r = np.degrees(ref[ok][-1])
+            self.angles.setText(f"pitch {p:+10.5f}°   yaw {y:+10.5f}°   roll {r:+10.5f}°")
+
+
+def screenshots(out: str, seconds: float = 10.0) -> list[str]:
+    """``python -m app.systema_dashboard DIR``: the System A dashboard (misalignment removed)
+    and a wall-camera panel on the simulated rig, as ``DIR/app_system_a*.png``."""
+    import os
+    from pathlib import Path
+
+    os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
+    from PySide6.QtWidgets import QApplication
+
+    from app.main import MainWindow
+    from app.screenshots import _save, _spin
+    from devices.rigconfig import SYSTEM_A_RIG
+
+    app = QApplication.instance() or QApplication([])
+    out_dir = Path(out)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    w = MainWindow(str(SYSTEM_A_RIG))
+    w.resize(1400, 900)
+    w.show()
+    w.start()
+    _spin(app, seconds)
+    w.system_a.remove_btn.setChecked(True)
+    _spin(app, 1.0)
+    paths = [out_dir / "app_system_a.png", out_dir / "app_system_a_wallcam.png"]
+    _save(w, paths[0])
+    w.tabs.setCurrentWidget(w.device_tabs)
+    w.device_tabs.setCurrentWidget(w.panels["wall1"])
+    _spin(app, 1.0)
+    _save(w, paths[1])
+    w.shutdown()
+    return [str(p) for p in paths]
+
+
+if __name__ == "__main__":  # pragma: no cover
+    import sys
+    screenshots(sys.argv[1] if len(sys.argv) > 1 else "docs/img")
