@@ -197,6 +197,10 @@ class WallCameraPanel(CameraPanel):
         lay.addWidget(sb)
         return sb
 
+    def grab(self) -> np.ndarray | None:
+        """A copy of the newest image (for the nine-point wizard's "grab frame"), or None."""
+        return None if self.frame is None else np.array(self.frame.data)
+
     def _take_spots(self, spots: dict) -> None:
         s = spots.get(self.name)
         if s is not None:

@@ -52,6 +52,9 @@ def test_system_a_dashboard_live_statistics_and_recording(window, qtbot, tmp_pat
     w.device_tabs.setCurrentWidget(panel)
     qtbot.waitUntil(lambda: len(panel.labels) == 2, timeout=20000)
     assert sorted(lab.toPlainText() for lab in panel.labels) == ["spot 1", "spot 2"]
+    img = panel.grab()                       # what the wizard's "grab frame" takes
+    assert img.shape == (1024, 1280) and img.dtype == np.uint8
+    assert not np.shares_memory(img, panel.frame.data)
     panel.gain.setValue(2.0)
     assert w.acq.devices["wall1"].params["gain"] == 2.0
     qtbot.waitUntil(lambda: "fps" in panel.rate.text(), timeout=10000)
