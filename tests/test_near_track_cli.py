@@ -124,12 +124,22 @@ def test_track_a_recorded_session_file(segdir, tmp_path, capsys):
                              segdir / "tilt.csv"], capsys)
     assert code == 0, err
     assert "both rings lit" in stdout and "roll" in stdout
-    tr = read_table(out, ["t", "X", "Z", "segment", "quality"], numeric=["t", "X", "Z"])
-    ref = read_table(segdir / "track.csv", ["t", "Z", "segment"], numeric=["t", "Z"]) \
-        if (segdir / "track.csv").exists() else None
+    cols = ["t", "X", "Y", "Z", "pitch", "yaw", "roll"]
+    tr = read_table(out, cols + ["segment", "quality"], numeric=cols)
     assert set(tr["segment"]) == {"far", "near"} and set(tr["quality"]) == {"ok"}
-    if ref is not None:  # the directory and the session give the same hand-over
-        assert list(tr["segment"]).index("near") == list(ref["segment"]).index("near")
+    # the directory and the session give the same track (this test makes its own
+    # directory track: it does not rely on another test having written one)
+    dir_out = tmp_path / "dir_track.csv"
+    code, _, err = run(["track", segdir, "-o", dir_out], capsys)
+    assert code == 0, err
+    ref = read_table(dir_out, cols + ["segment"], numeric=cols)
+    assert list(tr["segment"]) == list(ref["segment"])
+    assert np.array_equal(tr["t"], ref["t"])
+    # the directory's CSV inputs hold 12 significant digits, the session full doubles
+    for k in ("X", "Y", "Z"):
+        assert np.max(np.abs(tr[k] - ref[k])) < 1e-4, k          # mm
+    for k in ("pitch", "yaw", "roll"):
+        assert np.max(np.abs(tr[k] - ref[k])) < 1e-5, k          # degrees
     code, _, err = run(["track", segdir / "session.h5", "-o", out, "--truth",
                         segdir / "truth.csv"], capsys)
     assert code == 2 and "--truth is for session directories" in err
