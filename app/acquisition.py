@@ -24,8 +24,8 @@ times ``t`` in s on the devices' clock):
 
 Far segment: the pipeline gives the lit outer LED's position per aligned set.  A
 batch (one dispatch, ≈ 20 ms at 2 kHz, several strobe cycles) becomes one sample:
-the centre is the mean of the four LEDs' mean positions (the outer ring is
-symmetric about its centre, seed 001 §2), the error the mean of the per-LED
+the centre is the mean of the four LEDs' mean positions
+(:func:`core.far.strobe.ring_centre`), the error the mean of the per-LED
 errors against the true LED positions.
 
 Recording: a :class:`devices.recorder.SessionSink` on a
@@ -44,14 +44,13 @@ from typing import Any, Callable
 
 import numpy as np
 
+from core.far.strobe import ring_centre
+from core.geometry.attitude import Attitude, Pose
+from core.stats import wrap_angle
 from devices.engine import QueuedSubscriber
 from devices.rigconfig import Rig, load_rig
 
 Post = Callable[..., None]
-
-
-def _wrap(a: np.ndarray) -> np.ndarray:
-    return (a + np.pi) % (2 * np.pi) - np.pi
 
 
 def far_sample(res: dict, truth: Callable | None) -> dict | None:
@@ -62,10 +61,9 @@ def far_sample(res: dict, truth: Callable | None) -> dict | None:
     led = res["led"][ok] % 4
     P = np.column_stack([res["X"][ok], res["Y"][ok], res["Z"][ok]])
     t = res["t"][ok]
-    present = np.unique(led)
-    if len(present) < 4:              # the centre needs the whole ring
+    centre = ring_centre(P, led)
+    if centre is None:                # the centre needs the whole ring
         return None
-    centre = np.mean([P[led == k].mean(0) for k in present], axis=0)
     err = np.full(3, np.nan)
     if truth is not None:
         err = (P - truth(t, led)).mean(0)
@@ -388,10 +386,9 @@ class Acquisition:
             if pose is not None:
                 e, _, c = pose(t)
                 pos_err = pos - c
-                att_truth = _wrap(att - e)
-                self._append("reference", "near_pose", {
-                    "t": t, "X": c[:, 0], "Y": c[:, 1], "Z": c[:, 2], "pitch": e[:, 0],
-                    "yaw": e[:, 1], "roll": e[:, 2]})
+                att_truth = wrap_angle(att - e)
+                self._append("reference", "near_pose",
+                             {"t": t, **Pose(c, Attitude(e)).columns()})
             tilt = self.tilt.at(t)
             att_tilt = np.column_stack([att[:, 0] - tilt[:, 0], np.full(k, np.nan),
                                         att[:, 2] - tilt[:, 1]])

@@ -32,7 +32,7 @@ def run() -> str:
     # ---- attitude over 10⁶ samples
     n = 1_000_000
     sim = simulate_beams(0)
-    reps = int(np.ceil(n / len(sim.t)))
+    reps = int(np.ceil(n / len(sim.t_s)))
     spots = np.tile(sim.spots_world, (reps, 1, 1))[:n]
     spots = spots + 0.3 * rng.standard_normal(spots.shape)
     body = sim.beams_body

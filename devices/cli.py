@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from core.cli.registry import Command
+from core.geometry.attitude import Attitude, Pose
 from core.io.errors import InputError
 from core.io.fileio import write_json
 
@@ -122,9 +123,8 @@ def _near_pipeline(rig, eng, rec, errors: list, tilt_names: list):
         if pose is not None:
             e, _, c = pose(res["t"])
             if rec is not None:
-                rec.append("reference", "near_pose", {"t": res["t"], "X": c[:, 0], "Y": c[:, 1],
-                                                      "Z": c[:, 2], "pitch": e[:, 0],
-                                                      "yaw": e[:, 1], "roll": e[:, 2]})
+                rec.append("reference", "near_pose",
+                           {"t": res["t"], **Pose(c, Attitude(e)).columns()})
             errors.append((np.column_stack([res["X"], res["Y"], res["Z"]]) - c,
                            np.column_stack([res["pitch"], res["yaw"], res["roll"]]) - e))
 

@@ -22,6 +22,7 @@ import numpy as np
 
 from core.far.linecam import OK, LineRig, locate
 from core.far.peaks import find_peaks
+from core.geometry.attitude import Attitude, Pose
 
 
 class FarPipeline:
@@ -125,8 +126,7 @@ class NearPipeline:
         self.stats["not_solved"] += int((~ok).sum())
         return {"t": np.array([f.t_device for f in keep]),
                 "frame": np.array([f.counter for f in keep]),
-                "X": res.t[:, 0], "Y": res.t[:, 1], "Z": res.t[:, 2],
-                "pitch": res.euler[:, 0], "yaw": res.euler[:, 1], "roll": res.euler[:, 2],
+                **Pose(res.t, Attitude(res.euler)).columns(),
                 "rms_px": res.rms_px, "status": res.status.astype(np.int16)}
 
     def __call__(self, frames: list) -> None:

@@ -9,6 +9,7 @@ import numpy as np
 
 from core.cli.common import warn
 from core.cli.registry import Command
+from core.geometry.attitude import Attitude, Pose
 from core.io.errors import InputError
 from core.io.fileio import write_table
 from core.near.files import load_images, read_observations
@@ -77,8 +78,7 @@ def _run_pose(args: argparse.Namespace) -> int:
     if times is not None:
         cols["t"] = times[ok]
     e = res.euler[ok]
-    cols.update({"X": res.t[ok, 0], "Y": res.t[ok, 1], "Z": res.t[ok, 2],
-                 "pitch": deg(e[:, 0]), "yaw": deg(e[:, 1]), "roll": deg(e[:, 2]),
+    cols.update({**Pose(res.t[ok], Attitude(e)).columns(degrees=True),
                  "rms_px": res.rms_px[ok], "n_points": res.n_points[ok]})
     if args.method == "lm":
         cols.update({"ambiguous": res.ambiguous[ok].astype(int),

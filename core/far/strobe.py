@@ -235,3 +235,16 @@ def _identify_timing(counter, lit, pattern, offset, window_cycles) -> StrobeResu
         led[inner] = p[slot[inner]]
     unknown = int(np.sum(lit & (led < 0)))
     return StrobeResult(led, off, slips, unknown)
+
+
+def ring_centre(points, led, n_leds: int = 4) -> np.ndarray | None:
+    """Centre ``(3,)`` mm of the outer ring from strobed LED positions ``points`` (M, 3)
+    labelled ``led`` (M,) (0 … n_leds−1): the mean of the LEDs' mean positions (the
+    ring is symmetric about its centre, seed 001 §2).  ``None`` unless every LED of
+    the ring is present."""
+    P = np.asarray(points, float)
+    led = np.asarray(led)
+    present = np.unique(led)
+    if len(present) < n_leds:
+        return None
+    return np.mean([P[led == k].mean(0) for k in present], axis=0)

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from core.geometry.attitude import Attitude, Pose
 from core.io.errors import InputError
 from core.io.fileio import read_table, write_json, write_table
 
@@ -145,10 +146,9 @@ def write_near_simulation(sim, d: Path) -> list[str]:
     names = np.tile(np.array(sim.target.names), F)
     write_table(d / "obs.csv", {"frame": fr, "point": names, "u": sim.uv[..., 0].ravel(),
                                 "v": sim.uv[..., 1].ravel(), "t": np.repeat(sim.time, n)})
-    write_table(d / "truth.csv", {"frame": np.arange(F), "t": sim.time, "X": sim.t[:, 0],
-                                  "Y": sim.t[:, 1], "Z": sim.t[:, 2],
-                                  "pitch": deg(sim.euler[:, 0]), "yaw": deg(sim.euler[:, 1]),
-                                  "roll": deg(sim.euler[:, 2]), "distance": sim.distance_mm})
+    write_table(d / "truth.csv", {"frame": np.arange(F), "t": sim.time,
+                                  **Pose(sim.t, Attitude(sim.euler)).columns(degrees=True),
+                                  "distance": sim.distance_mm})
     write_table(d / "tilt.csv", {"t": sim.tilt_time, "pitch": deg(sim.tilt[:, 0]),
                                  "roll": deg(sim.tilt[:, 1])},
                 comments=[f"tilt sensor: zero offset pitch {deg(sim.tilt_offset[0]):.4f} deg, "

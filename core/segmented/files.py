@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from core.geometry.attitude import Attitude, Pose
 from core.io.fileio import write_json, write_table
 from core.near.files import target_json
 
@@ -41,10 +42,8 @@ def write_segmented_simulation(sim, d: Path) -> list[str]:
                                 "u": sim.near_uv[..., 0].ravel()[ok],
                                 "v": sim.near_uv[..., 1].ravel()[ok],
                                 "t": np.repeat(sim.time, n)[ok]})
-    write_table(d / "truth.csv", {"frame": np.arange(N), "t": sim.time, "X": sim.t[:, 0],
-                                  "Y": sim.t[:, 1], "Z": sim.t[:, 2],
-                                  "pitch": deg(sim.euler[:, 0]), "yaw": deg(sim.euler[:, 1]),
-                                  "roll": deg(sim.euler[:, 2])})
+    write_table(d / "truth.csv", {"frame": np.arange(N), "t": sim.time,
+                                  **Pose(sim.t, Attitude(sim.euler)).columns(degrees=True)})
     write_table(d / "tilt.csv", {"t": sim.tilt_time, "pitch": deg(sim.tilt[:, 0]),
                                  "roll": deg(sim.tilt[:, 1])},
                 comments=[f"tilt sensor: zero offset pitch {deg(sim.tilt_offset[0]):.4f} deg, "

@@ -24,6 +24,7 @@ from typing import Mapping
 
 import numpy as np
 
+from core.geometry.attitude import Attitude
 from core.io.errors import InputError
 from core.session.record import record_simulation
 from core.session.replay import register_pipeline
@@ -75,12 +76,10 @@ def record_beams_simulation(path, sim, calibrations: Mapping[str, Mapping] | Non
     config = {"rig": rig_record(sim), "method": method, "simulation": {
         "seed": int(sim.seed), **{k: (list(v) if isinstance(v, tuple) else v)
                                   for k, v in sim.config.__dict__.items()}}}
-    streams = {"spots": {"t": sim.t, "u": sim.spots_uv[:, :, 0], "v": sim.spots_uv[:, :, 1]}}
+    streams = {"spots": {"t": sim.t_s, "u": sim.spots_uv[:, :, 0], "v": sim.spots_uv[:, :, 1]}}
     results = beams_pipeline(streams, calibrations, config)
-    ref = sim.table_angles
-    reference = {"attitude": {"t": sim.t, "pitch": ref[:, 0], "yaw": ref[:, 1], "roll": ref[:, 2]},
-                 "attitude_truth": {"t": sim.t, "pitch": sim.angles_true[:, 0],
-                           "yaw": sim.angles_true[:, 1], "roll": sim.angles_true[:, 2]}}
+    reference = {"attitude": {"t": sim.t_s, **Attitude(sim.table_angles).columns()},
+                 "attitude_truth": {"t": sim.t_s, **Attitude(sim.angles_true).columns()}}
     descriptions = {
         "streams/spots": "laser-spot centres of spots 1-4 in the wall-camera images (NaN: not "
                          "extracted)",

@@ -23,6 +23,7 @@ from typing import Mapping
 
 import numpy as np
 
+from core.geometry.attitude import Attitude, Pose
 from core.io.errors import InputError
 from core.near.pnp import solve_planar_pose
 from core.session.pipeline_segmented import (
@@ -49,9 +50,8 @@ def near_pipeline(streams, calibrations, config):
     uv = np.stack([np.asarray(ac["u"], float), np.asarray(ac["v"], float)], -1)
     res = solve_planar_pose(cam, target, uv, sigma_px=max(float(config["centroid_sigma_px"]),
                                                           1e-3), track=True)
-    out = {"t": np.asarray(ac["t"], float), "X": res.t[:, 0], "Y": res.t[:, 1],
-           "Z": res.t[:, 2], "pitch": res.euler[:, 0], "yaw": res.euler[:, 1],
-           "roll": res.euler[:, 2], "rms_px": res.rms_px,
+    out = {"t": np.asarray(ac["t"], float), **Pose(res.t, Attitude(res.euler)).columns(),
+           "rms_px": res.rms_px,
            "ambiguous": np.asarray(res.ambiguous, np.uint8)}
     if "block" in ac:
         out["segment"] = np.asarray(ac["block"])

@@ -30,7 +30,7 @@ def record_session(path: str | os.PathLike, kind: str, *, config: Mapping | None
     equal-length arrays, one row per sample, normally with a time axis ``t`` in
     seconds::
 
-        results={"attitude": {"t": t, "pitch": a[:, 0], "yaw": a[:, 1], "roll": a[:, 2]}}
+        results={"attitude": {"t": t, **Attitude.from_matrix(R).columns()}}   # rad
 
     ``units`` maps ``"group/name"`` or ``"name"`` to units for names that
     :data:`core.session.layout.DEFAULT_UNITS` does not cover (code units are the

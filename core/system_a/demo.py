@@ -64,7 +64,7 @@ def run_demo(output, seed: int = 0, config: BeamsRigConfig | None = None,
     print(f"posemeter demo beams: simulated System A rig, seed {seed} -> {out}/")
     print(f"  walls {sim.config.wall_distance:.0f} mm apart, beams {sim.config.beam_angle_deg:g}° "
           f"apart, {sim.config.image_size[0]}x{sim.config.image_size[1]} cameras, spot noise "
-          f"{sim.config.spot_sigma_px:g} px, {len(sim.t)} samples every {sim.config.dt * 1e3:.0f} ms")
+          f"{sim.config.spot_sigma_px:g} px, {len(sim.t_s)} samples every {sim.config.dt * 1e3:.0f} ms")
     print()
     print("Table 1. Wall-camera calibration from nine points; 95 check points not used in "
           "calibration (paper: < 1.5 mm)")
@@ -92,8 +92,8 @@ def run_demo(output, seed: int = 0, config: BeamsRigConfig | None = None,
     print()
     rig = rig_from_dict(rig_record(sim), {n: c.record for n, c in cals.items()})
     meas = {method: measure_attitude(rig, sim.spots_uv, method) for method in ("optimal", "paper")}
-    _attitude_csv(out / "attitude.csv", sim.t, meas["optimal"])
-    _attitude_csv(out / "attitude_paper.csv", sim.t, meas["paper"])
+    _attitude_csv(out / "attitude.csv", sim.t_s, meas["optimal"])
+    _attitude_csv(out / "attitude_paper.csv", sim.t_s, meas["paper"])
     valid = meas["optimal"].valid
     R = meas["optimal"].R[valid]
     R_ref = Attitude(sim.table_angles[valid]).as_matrix()

@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from core.geometry import distortion
+from core.geometry.attitude import Attitude
 from core.geometry.rotation import euler_to_matrix, matrix_to_euler, rotvec_to_matrix
 from core.io.fileio import write_json, write_table
 from core.system_a.planecal import plane_to_world
@@ -118,7 +119,7 @@ class BeamsSimulation:
     seed: int
     walls: list[WallData]
     beams_body: np.ndarray              # (2, 3) unit vectors
-    t: np.ndarray                       # (N,)
+    t_s: np.ndarray                     # (N,) sample times, s
     R_true: np.ndarray                  # (N, 3, 3) world → body
     angles_true: np.ndarray             # (N, 3) [pitch, yaw, roll] of R_true
     table_angles: np.ndarray            # (N, 3) turntable read-out (table → body)
@@ -318,8 +319,8 @@ def write_beams_simulation(sim: BeamsSimulation, out: str | Path) -> dict[str, P
         files[f"{w.name}_repeats"] = p
     write_json(out / "rig.json", rig_record(sim))
     write_json(out / "beams.json", {"beams": sim.beams_body.tolist()})
-    n = len(sim.t)
-    tt = np.repeat(sim.t, 4)
+    n = len(sim.t_s)
+    tt = np.repeat(sim.t_s, 4)
     spot = np.tile(np.arange(1, 5), n)
     uv = sim.spots_uv.reshape(-1, 2)
     ok = np.all(np.isfinite(uv), axis=1)
@@ -327,7 +328,7 @@ def write_beams_simulation(sim: BeamsSimulation, out: str | Path) -> dict[str, P
                                            "v": uv[ok, 1]})
 
     def spots_cols(P):
-        cols = {"t": sim.t}
+        cols = {"t": sim.t_s}
         for k in range(4):
             for a, name in enumerate("xyz"):
                 cols[f"{name}{k + 1}"] = P[:, k, a]
@@ -337,14 +338,10 @@ def write_beams_simulation(sim: BeamsSimulation, out: str | Path) -> dict[str, P
     write_table(out / "spots_world.csv", {k: v[okw] for k, v in spots_cols(sim.spots_world).items()},
                 comments=["world spots from the noisy pixels through the true cameras"])
     write_table(out / "truth" / "spots_world.csv", spots_cols(sim.spots_world_true))
-    deg = np.rad2deg
-    write_table(out / "reference.csv", {"t": sim.t, "pitch": deg(sim.table_angles[:, 0]),
-                                        "yaw": deg(sim.table_angles[:, 1]),
-                                        "roll": deg(sim.table_angles[:, 2])},
+    write_table(out / "reference.csv", {"t": sim.t_s, **Attitude(sim.table_angles).columns(True)},
                 comments=["turntable read-out: table -> body, degrees"])
-    write_table(out / "truth" / "attitude.csv", {"t": sim.t, "pitch": deg(sim.angles_true[:, 0]),
-                                                 "yaw": deg(sim.angles_true[:, 1]),
-                                                 "roll": deg(sim.angles_true[:, 2])},
+    write_table(out / "truth" / "attitude.csv",
+                {"t": sim.t_s, **Attitude(sim.angles_true).columns(degrees=True)},
                 comments=["true attitude: world -> body, degrees"])
     cfg = sim.config
     write_json(out / "truth" / "rig.json", {
