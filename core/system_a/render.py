@@ -30,6 +30,8 @@ API::
     r.render(k, uv, cov, peak, out=buffer)      # into a caller's (shared-memory) buffer
     track = beam_spots(sim, wall_index)         # uv, cov, peak of a wall's two spots per sample
     frames = r.render_sequence(track.uv, track.cov, track.peak)
+    cov = spot_covariance(camera, R_pw, xy, Cwm, beam_body)   # spot shapes for any attitude
+    B = wall_background(camera, wall)           # the static wall alone (float32 DN)
 
 ``uv`` are the exact centres of the drawn Gaussians: the truth for spot detection.
 """
@@ -251,34 +253,52 @@ def beam_spots(sim, wall_index: int, beam_sigma_mm=(10.0, 6.5), peak=(1.4, 0.7),
     spots = (1, 2) if wall_index == 0 else (3, 4)
     idx = np.arange(len(sim.t)) if samples is None else np.asarray(samples)
     Cwm = np.swapaxes(sim.R_true[idx], 1, 2)                      # body → world
-    n_world = w.R_pw[:, 2]
     N = len(idx)
     uv = np.empty((N, 2, 2))
     cov = np.empty((N, 2, 2, 2))
     pk = np.empty((N, 2))
     for j in range(2):                      # beam line j: spot j+1 on wall 1, j+3 on wall 2
-        k = spots[j] - 1
-        xy = sim.spots_plane_true[idx, k]
+        xy = sim.spots_plane_true[idx, spots[j] - 1]
         uv[:, j] = w.camera.project(xy)
-        b = sim.beams_body[j]
-        p_body = np.cross(b, [0.0, 0.0, 1.0])
-        p_body /= np.linalg.norm(p_body)
-        d = Cwm @ b
-        p = Cwm @ p_body
-        q = np.cross(d, p)
-        S3 = beam_sigma_mm[0] ** 2 * p[:, :, None] * p[:, None, :] + \
-            beam_sigma_mm[1] ** 2 * q[:, :, None] * q[:, None, :]
-        P = np.eye(3) - d[:, :, None] * n_world[None, None, :] / (d @ n_world)[:, None, None]
-        Sw = P @ S3 @ np.swapaxes(P, 1, 2)
-        Sp = (w.R_pw.T @ Sw @ w.R_pw)[:, :2, :2]                  # plane mm²
-        eps = 0.5
-        J = np.stack([(w.camera.project(xy + [eps, 0]) - w.camera.project(xy - [eps, 0])) / (2 * eps),
-                      (w.camera.project(xy + [0, eps]) - w.camera.project(xy - [0, eps])) / (2 * eps)],
-                     axis=-1)                                        # (N, 2, 2) px/mm
-        cov[:, j] = J @ Sp @ np.swapaxes(J, 1, 2)
+        cov[:, j] = spot_covariance(w.camera, w.R_pw, xy, Cwm, sim.beams_body[j], beam_sigma_mm)
         area = np.sqrt(np.linalg.det(cov[:, j]))
         pk[:, j] = peak[j] * area[0] / area
     return SpotTrack(uv, cov, pk, spots)
+
+
+def spot_covariance(camera, R_pw, xy, Cwm, beam_body, beam_sigma_mm=(10.0, 6.5)) -> np.ndarray:
+    """Image covariance (N, 2, 2) px² of a laser spot at wall-plane points ``xy`` (N, 2)
+    mm for body → world rotations ``Cwm`` (N, 3, 3) and the beam's body direction
+    ``beam_body`` (3,) (see :func:`beam_spots`).  ``camera.project``: plane mm → px;
+    ``R_pw``: plane → world rotation of the wall (its third column is the normal)."""
+    xy = np.asarray(xy, float)
+    b = np.asarray(beam_body, float)
+    b = b / np.linalg.norm(b)
+    p_body = np.cross(b, [0.0, 0.0, 1.0])
+    p_body /= np.linalg.norm(p_body)
+    d = Cwm @ b
+    p = Cwm @ p_body
+    q = np.cross(d, p)
+    S3 = beam_sigma_mm[0] ** 2 * p[:, :, None] * p[:, None, :] + \
+        beam_sigma_mm[1] ** 2 * q[:, :, None] * q[:, None, :]
+    n_world = np.asarray(R_pw)[:, 2]
+    P = np.eye(3) - d[:, :, None] * n_world[None, None, :] / (d @ n_world)[:, None, None]
+    Sw = P @ S3 @ np.swapaxes(P, 1, 2)
+    Sp = (R_pw.T @ Sw @ R_pw)[:, :2, :2]                          # plane mm²
+    eps = 0.5
+    J = np.stack([(camera.project(xy + [eps, 0]) - camera.project(xy - [eps, 0])) / (2 * eps),
+                  (camera.project(xy + [0, eps]) - camera.project(xy - [0, eps])) / (2 * eps)],
+                 axis=-1)                                            # (N, 2, 2) px/mm
+    return J @ Sp @ np.swapaxes(J, 1, 2)
+
+
+def wall_background(camera, wall=None, seed: int = 0, look: WallLook | None = None) -> np.ndarray:
+    """The noise-free static wall image (H, W) float32 DN of a camera (with the marks of
+    ``wall``, a :class:`core.system_a.sim.WallData`, when given): what
+    :attr:`WallRenderer.wall` holds, for renderers of their own."""
+    look = look or WallLook(n_noise=1)
+    return WallRenderer(camera, wall_marks(wall) if wall is not None else None, look,
+                        seed=seed).wall
 
 
 def covariance(sigma_major: float, sigma_minor: float, angle_rad: float) -> np.ndarray:
@@ -287,3 +307,53 @@ def covariance(sigma_major: float, sigma_minor: float, angle_rad: float) -> np.n
     c, s = np.cos(angle_rad), np.sin(angle_rad)
     Rm = np.array([[c, -s], [s, c]])
     return Rm @ np.diag([sigma_major ** 2, sigma_minor ** 2]) @ Rm.T
+
+
+def render_wall_run(sim, wall_index: int, look: WallLook = WallLook(), seed: int = 0,
+                    samples=None, **spot_kw) -> tuple[np.ndarray, SpotTrack, WallRenderer]:
+    """Frames of wall ``wall_index`` over a simulated run (all samples, or ``samples``),
+    with the spot truth: ``(frames (N, H, W), SpotTrack, renderer)``.  ``spot_kw`` go to
+    :func:`beam_spots` (beam size, peaks)."""
+    w = sim.walls[wall_index]
+    r = WallRenderer(w.camera, wall_marks(w), look, seed=seed + 101 * wall_index)
+    tr = beam_spots(sim, wall_index, samples=samples, **spot_kw)
+    return r.render_sequence(tr.uv, tr.cov, tr.peak), tr, r
+
+
+def write_wall_image_files(sim, out, n_frames: int, look: WallLook = WallLook(),
+                           seed: int = 0) -> tuple[dict, dict]:
+    """Render the first ``n_frames`` samples of a simulated run for both walls and write
+    ``wall{1,2}_images.h5`` (the ``detect spots`` input, one per camera) and
+    ``truth/spots_images.csv`` (``t,spot,u,v``: the exact centres drawn) into ``out``.
+
+    Returns ``(files, spot_start)``: the paths written and the rig's ``spot_start``
+    (each spot's first-frame centre moved by up to ±12 px, as an operator would click it).
+    """
+    from pathlib import Path
+
+    from core.io.fileio import write_table
+    from core.system_a.wallimages import write_wall_images
+
+    out = Path(out)
+    (out / "truth").mkdir(parents=True, exist_ok=True)
+    idx = np.arange(n_frames)
+    t = sim.t[idx]
+    rng = np.random.default_rng(seed + 7)
+    files, start, truth = {}, {}, {}
+    for wi, w in enumerate(sim.walls):
+        r = WallRenderer(w.camera, wall_marks(w), look, seed=seed + 101 * wi)
+        tr = beam_spots(sim, wi, samples=idx)
+        frames = (r.render(i, tr.uv[i], tr.cov[i], tr.peak[i]) for i in range(n_frames))
+        p = out / f"{w.name}_images.h5"
+        write_wall_images(p, frames, t, w.name)
+        files[f"{w.name}_images"] = p
+        for j, k in enumerate(tr.spots):
+            start[str(k)] = (tr.uv[0, j] + rng.uniform(-12, 12, 2)).tolist()
+            truth[k] = tr.uv[:, j]
+    cols = {"t": np.repeat(t, 4), "spot": np.tile(np.arange(1, 5), n_frames),
+            "u": np.stack([truth[k][:, 0] for k in range(1, 5)], 1).ravel(),
+            "v": np.stack([truth[k][:, 1] for k in range(1, 5)], 1).ravel()}
+    p = out / "truth" / "spots_images.csv"
+    write_table(p, cols, comments=["exact spot centres drawn in wall{1,2}_images.h5"])
+    files["spots_images_truth"] = p
+    return files, start
