@@ -60,13 +60,21 @@ def _beams_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--exact", action="store_true", help="no noise at all (exact data)")
     p.add_argument("--dropout", type=float, default=0.0,
                    help="probability that a spot is not extracted in a frame (default 0)")
+    p.add_argument("--images", type=int, default=0, metavar="N",
+                   help="also render the wall cameras' first N frames (wall{1,2}_images.h5, "
+                        "~1.3 MB per frame and camera, for detect spots; default 0)")
 
 
 def beams_config(args):
-    """The :class:`core.system_a.sim.BeamsRigConfig` of ``--exact`` / ``--dropout``."""
+    """The :class:`core.system_a.sim.BeamsRigConfig` of ``--exact`` / ``--dropout`` /
+    ``--images``."""
     if not 0 <= args.dropout < 1:
         raise InputError(f"--dropout {args.dropout} must be in [0, 1)")
-    cfg = BeamsRigConfig(dropout=args.dropout)
+    n_img = getattr(args, "images", 0)
+    n_samples = BeamsRigConfig().n_samples
+    if not 0 <= n_img <= n_samples:
+        raise InputError(f"--images {n_img}: 0-{n_samples} frames (the sweep's samples) is needed")
+    cfg = BeamsRigConfig(dropout=args.dropout, n_images=n_img)
     return cfg.exact() if args.exact else cfg
 
 

@@ -316,6 +316,54 @@ def _run_demo(args) -> int:
     return run_demo(args)
 
 
+# --------------------------------------------------------------------------- detect spots
+def _add_detect_spots(p: argparse.ArgumentParser) -> None:
+    p.add_argument("rig", metavar="RIG.json",
+                   help="the measure-beams rig plus \"spot_start\": {\"1\": [u, v], ...} (px, first "
+                        "frame, within 40 px)")
+    p.add_argument("images", nargs="+", metavar="IMAGES.h5",
+                   help="one file per wall camera: datasets 'images' (N, H, W) and 't' (N,) s, "
+                        "attribute 'camera' (a camera of the rig)")
+    p.add_argument("-o", "--output", required=True, metavar="SPOTS.csv",
+                   help="t,spot,u,v (+ amplitude, sigma_major, sigma_minor, angle, saturated)")
+    p.add_argument("--saturation", type=float, metavar="LEVEL",
+                   help="grey level at which the camera saturates (default: a plateau at a "
+                        "window's maximum is taken as saturated)")
+
+
+def _run_detect_spots(args) -> int:
+    from core.io.progress import Progress
+    from core.system_a.detect_spots import detect_spots, match_files, read_spot_rig
+    from core.system_a.spots import SpotParams
+    from core.system_a.wallimages import open_wall_images
+
+    if args.saturation is not None and not np.isfinite(args.saturation):
+        raise InputError(f"--saturation {args.saturation}: a finite grey level is needed")
+    rig = read_spot_rig(args.rig)
+    files = []
+    try:
+        for path in args.images:
+            files.append(open_wall_images(path))
+        by_cam = match_files(rig, files, args.rig)
+        total = 2 * sum(len(f) for f in by_cam.values())
+        with Progress("detecting spots", total) as prog:
+            table = detect_spots(rig, by_cam, SpotParams(saturation=args.saturation),
+                                 progress=prog.update)
+    finally:
+        for f in files:
+            f.close()
+    n, kept = table.n_samples, table.n_kept
+    lost = ", ".join(f"spot {k} in {m}" for k, m in table.missing.items())
+    if kept == 0:
+        raise InputError(f"no sample has all four spots (not found: {lost}, of {n} samples); "
+                         "check spot_start and the images", args.images[0])
+    if kept < n:
+        warn(f"{n - kept} of {n} samples left out (a spot not found: {lost})")
+    write_table(args.output, table.columns)
+    print(f"{4 * kept} spots in {kept} of {n} samples")
+    return 0
+
+
 COMMANDS = [
     Command(("calibrate", "plane"), "wall-camera calibration from nine (or more) surveyed points",
             _add_calibrate, _run_calibrate,
@@ -326,6 +374,12 @@ COMMANDS = [
             _run_attitude),
     Command(("measure", "beams"), "the whole System A chain from spot pixels", _add_measure,
             _run_measure),
+    Command(("detect", "spots"), "laser spots in wall-camera images, identified by beam",
+            _add_detect_spots, _run_detect_spots,
+            "Laser spots in the wall cameras' images (HDF5, one file per camera, frames\n"
+            "paired by t), each spot followed from its spot_start by continuity; sub-pixel\n"
+            "centres from an elliptical-Gaussian fit on the flat-fielded window of the learned\n"
+            "wall. The output is the input of measure beams."),
     Command(("demo", "beams"), "main job: simulate, calibrate both walls, measure a sweep, "
             "print the paper's tables", _add_demo, _run_demo),
 ]

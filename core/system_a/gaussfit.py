@@ -98,11 +98,12 @@ def shape_of(p) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """σ major, σ minor (px) and the major axis angle (rad from +u towards +v) of fitted
     parameters ``p`` (S, 9)."""
     a, b, c = p[:, 3], p[:, 4], p[:, 5]
-    det = a * c - b * b
-    sxx, sxy, syy = c / det, -b / det, a / det            # Σ = (Σ⁻¹)⁻¹
-    tr, dd = sxx + syy, np.sqrt(np.maximum(((sxx - syy) / 2) ** 2 + sxy ** 2, 0))
-    l1, l2 = tr / 2 + dd, np.maximum(tr / 2 - dd, 0)
-    return np.sqrt(l1), np.sqrt(l2), 0.5 * np.arctan2(2 * sxy, sxx - syy)
+    with np.errstate(all="ignore"):       # not a proper Gaussian: NaN, judged by the caller
+        det = a * c - b * b
+        sxx, sxy, syy = c / det, -b / det, a / det            # Σ = (Σ⁻¹)⁻¹
+        tr, dd = sxx + syy, np.sqrt(np.maximum(((sxx - syy) / 2) ** 2 + sxy ** 2, 0))
+        l1, l2 = tr / 2 + dd, np.maximum(tr / 2 - dd, 0)
+        return np.sqrt(l1), np.sqrt(l2), 0.5 * np.arctan2(2 * sxy, sxx - syy)
 
 
 def inverse_cov(sig_major, sig_minor, angle) -> np.ndarray:

@@ -83,6 +83,7 @@ class BeamsRigConfig:
     n_check: int = 95
     n_repeats: int = 10
     dropout: float = 0.0                       # probability that a spot is not extracted
+    n_images: int = 0                          # samples rendered as wall-camera images
 
     def exact(self) -> "BeamsRigConfig":
         return replace(self, feature_sigma_px=0.0, spot_sigma_px=0.0, survey_sigma_mm=0.0,
@@ -310,6 +311,13 @@ def write_beams_simulation(sim: BeamsSimulation, out: str | Path) -> dict[str, P
                         "plane_to_world": {"R": w.R_pw.tolist(), "t": w.t_pw.tolist()}}
     rig = {"cameras": cams, "spots": {"1": "wall1", "2": "wall1", "3": "wall2", "4": "wall2"},
            "beams": sim.beams_body.tolist()}
+    if sim.config.n_images > 0:
+        # the wall cameras' frames of the first samples (detect spots), and where the
+        # spots start in them
+        from core.system_a.render import write_wall_image_files
+        img_files, rig["spot_start"] = write_wall_image_files(sim, out, sim.config.n_images,
+                                                              seed=sim.seed)
+        files.update(img_files)
     write_json(out / "rig.json", rig)
     write_json(out / "beams.json", {"beams": sim.beams_body.tolist()})
     n = len(sim.t)
@@ -358,5 +366,7 @@ def write_beams_simulation(sim: BeamsSimulation, out: str | Path) -> dict[str, P
         "  rig.json, spots_pixels.csv   posemeter measure beams rig.json spots_pixels.csv\n"
         "  beams.json, spots_world.csv  posemeter attitude beams.json spots_world.csv\n"
         "  reference.csv           turntable read-out (table -> body, deg)\n"
+        "  wall{1,2}_images.h5     with --images N: the wall cameras' first N frames\n"
+        "                          posemeter detect spots rig.json wall1_images.h5 wall2_images.h5\n"
         "  truth/                  true attitude, spots, cameras, misalignment\n", encoding="utf-8")
     return files

@@ -14,18 +14,19 @@ the learned wall (least squares over the window's border).  A laser spot is refl
 by the same texture as the lamps' light, ``I = s·B + F·G``, so ``z`` is the spot's
 irradiance ``G`` alone: the texture and the marks are gone, not only the smooth light.
 
-Learning: the first ``n_learn`` frames are accumulated whole except discs around the
-spots; pixels that a spot covered in all of them (tiles of ``TILE`` px) are filled in
-later frames once no spot is near.  A window is corrected only when every pixel of it
-has at least ``n_min`` samples; otherwise the caller fits the raw window.
+Learning: the first ``n_learn`` frames are accumulated whole except squares of
+±``radius`` around the spots; the pixels a spot covered in most of them (the boxes
+around them) are accumulated in later frames, pixel by pixel, whenever no spot is
+near, until they too have ``n_learn`` samples.  A window is corrected only when
+every pixel of it has at least ``n_min`` samples; otherwise the caller fits the raw
+window.  Cost: one full-frame addition per frame while learning, then only the
+boxes.
 """
 
 from __future__ import annotations
 
 import cv2
 import numpy as np
-
-TILE = 32
 
 
 class StaticWall:
@@ -38,15 +39,14 @@ class StaticWall:
         self.count = np.zeros((H, W), np.uint16)
         self.n_learn, self.n_min, self.smooth_px = n_learn, n_min, smooth_px
         self.frames = 0
-        self._holes: set[tuple[int, int]] | None = None
-        self._B = None
-        self._F = None
+        self.boxes: list[tuple[int, int, int, int]] = []     # (v0, v1, u0, u1) still learning
+        self._B = self._F = self._ok = self._light = None
         self._dirty = True
 
     # ------------------------------------------------------------------ learning
     def learn(self, img, spots_uv, radius: float) -> None:
-        """Add frame ``img`` except discs of ``radius`` px around ``spots_uv`` (k, 2)
-        (NaN rows: a spot whose position is unknown — then the frame is not used)."""
+        """Add frame ``img`` except ±``radius`` px around ``spots_uv`` (k, 2) (a NaN row,
+        a spot whose position is unknown, keeps the frame out)."""
         uv = np.asarray(spots_uv, float).reshape(-1, 2)
         if np.any(~np.isfinite(uv)):
             return
@@ -64,33 +64,31 @@ class StaticWall:
             self.frames += 1
             self._dirty = True
             if self.frames == self.n_learn:
-                self._find_holes()
+                self._find_boxes()
             return
-        if not self._holes:
-            return
-        done = []
-        for ty, tx in self._holes:
-            v0, u0 = ty * TILE, tx * TILE
-            v1, u1 = min(v0 + TILE, H), min(u0 + TILE, W)
-            # clear of every spot: the spot's disc does not touch the tile
-            du = np.maximum(np.maximum(u0 - uv[:, 0], uv[:, 0] - (u1 - 1)), 0)
-            dv = np.maximum(np.maximum(v0 - uv[:, 1], uv[:, 1] - (v1 - 1)), 0)
-            if np.all(np.hypot(du, dv) > r):
-                self.sum[v0:v1, u0:u1] += img[v0:v1, u0:u1]
-                self.count[v0:v1, u0:u1] += 1
-                if self.count[v0:v1, u0:u1].min() >= self.n_learn:
-                    done.append((ty, tx))
-        if done:
-            self._dirty = True     # the model is recomputed only when a tile is complete
-            self._holes.difference_update(done)
+        keep = []
+        for box in self.boxes:
+            v0, v1, u0, u1 = box
+            vv = np.arange(v0, v1)[:, None]
+            uu = np.arange(u0, u1)[None, :]
+            clear = np.ones((v1 - v0, u1 - u0), bool)
+            for u, v in uv:
+                clear &= (np.abs(uu - u) > r) | (np.abs(vv - v) > r)
+            cnt = self.count[v0:v1, u0:u1]
+            add = clear & (cnt < self.n_learn)
+            if add.any():
+                self.sum[v0:v1, u0:u1][add] += img[v0:v1, u0:u1][add]
+                cnt[add] += 1
+                self._refresh(box)
+            if cnt.min() < self.n_learn:
+                keep.append(box)
+        self.boxes = keep
 
-    def _find_holes(self) -> None:
-        """Tiles with a pixel that has fewer than ``n_learn`` samples."""
-        H, W = self.shape
-        low = np.zeros((-(-H // TILE) * TILE, -(-W // TILE) * TILE), bool)
-        low[:H, :W] = self.count < self.n_learn
-        t = low.reshape(low.shape[0] // TILE, TILE, low.shape[1] // TILE, TILE).any(axis=(1, 3))
-        self._holes = set(map(tuple, np.argwhere(t).tolist()))
+    def _find_boxes(self) -> None:
+        """Bounding boxes of the pixels with fewer than ``n_learn`` samples."""
+        low = (self.count < self.n_learn).astype(np.uint8)
+        n, _, st, _ = cv2.connectedComponentsWithStats(low, connectivity=8)
+        self.boxes = [(int(y), int(y + h), int(x), int(x + w)) for x, y, w, h, _ in st[1:n]]
 
     # ------------------------------------------------------------------ use
     def _update(self) -> None:
@@ -106,11 +104,24 @@ class StaticWall:
         num = cv2.GaussianBlur(cv2.resize(B, small, interpolation=cv2.INTER_AREA), (0, 0), sig)
         den = cv2.GaussianBlur(cv2.resize(ok.astype(np.float32), small,
                                           interpolation=cv2.INTER_AREA), (0, 0), sig)
-        light = cv2.resize(num / np.maximum(den, 1e-3), (W, H), interpolation=cv2.INTER_LINEAR)
+        self._light = np.maximum(cv2.resize(num / np.maximum(den, 1e-3), (W, H),
+                                            interpolation=cv2.INTER_LINEAR), 1e-6)
         self._B = B
-        self._F = np.where(ok, B / np.maximum(light, 1e-6), 1).astype(np.float32)
+        self._F = np.where(ok, B / self._light, 1).astype(np.float32)
         self._ok = ok
         self._dirty = False
+
+    def _refresh(self, box) -> None:
+        """Update the model inside ``box`` only (the light is smooth: kept)."""
+        if self._dirty or self._B is None:
+            return
+        v0, v1, u0, u1 = box
+        cnt = self.count[v0:v1, u0:u1]
+        ok = cnt >= self.n_min
+        B = np.where(ok, self.sum[v0:v1, u0:u1] / np.maximum(cnt, 1), 0)
+        self._B[v0:v1, u0:u1] = B
+        self._F[v0:v1, u0:u1] = np.where(ok, B / self._light[v0:v1, u0:u1], 1)
+        self._ok[v0:v1, u0:u1] = ok
 
     @property
     def ready(self) -> bool:
