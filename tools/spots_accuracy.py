@@ -7,7 +7,8 @@ For both walls of the simulated rig (seed 0, ``core.system_a.render``), N_FRAMES
 (default 200) frames of the attitude sweep per wall and per look, the spot centres of:
 
 * posemeter's tracker (``core.system_a.spots``: window search, LM fit of a rotated
-  elliptical Gaussian + tilted plane on the flat-fielded window of the learned wall);
+  elliptical Gaussian + tilted plane on the flat-fielded window of the learned wall),
+  as ``detect spots`` runs it (two passes) and live (one pass; also from frame 60 on);
 * the same tracker without the learned wall (LM on the raw window);
 * the reference: least squares of a rotated elliptical Gaussian on a tilted-plane
   background, saturated pixels left out, to convergence (``gaussfit.reference_fit``,
@@ -30,19 +31,20 @@ import numpy as np
 from core.system_a.gaussfit import reference_fit
 from core.system_a.render import WallLook, render_wall_run
 from core.system_a.sim import BeamsRigConfig, simulate_beams
-from core.system_a.spots import SpotParams, SpotTracker, estimate_noise
+from core.system_a.spots import SpotParams, estimate_noise, track_spots
 
 LOOKS = {
-    "textured wall, 8-bit": WallLook(bits=8),
+    "textured wall (5 % grain, 4 % blotches), 8-bit": WallLook(bits=8),
     "textured wall, 12-bit": WallLook(bits=12),
-    "smooth wall, 8-bit": WallLook(bits=8, texture=0.01, blotches=0.01),
+    "light texture (2 %, 2 %), 8-bit": WallLook(bits=8, texture=0.02, blotches=0.02),
+    "smooth wall (1 %, 1 %), 8-bit": WallLook(bits=8, texture=0.01, blotches=0.01),
 }
 
 
-def tracker_uv(frames, tr, static: bool) -> np.ndarray:
-    T = SpotTracker({s: tr.uv[0, j] + [12.0, -15.0] for j, s in enumerate(tr.spots)},
-                    SpotParams(static_wall=static))
-    return np.array([T.update(f).uv for f in frames])
+def tracker_uv(frames, tr, static: bool, passes: int = 1) -> np.ndarray:
+    start = {s: tr.uv[0, j] + [12.0, -15.0] for j, s in enumerate(tr.spots)}
+    dets = track_spots(frames, start, SpotParams(static_wall=static), passes=passes)
+    return np.array([d.uv for d in dets])
 
 
 def reference_uv(frames, tr, fs) -> np.ndarray:
@@ -93,16 +95,21 @@ def main(argv) -> int:
     print("|---|---|---:|---:|---:|")
     t_ref = []
     for name, look in LOOKS.items():
-        errs = {k: [] for k in ("tracker", "plain", "reference", "threshold")}
+        errs = {k: [] for k in ("batch", "tracker", "steady", "plain", "reference", "threshold")}
         for wi in (0, 1):
             frames, tr, _ = render_wall_run(sim, wi, look)
-            errs["tracker"].append(tracker_uv(frames, tr, True) - tr.uv)
+            errs["batch"].append(tracker_uv(frames, tr, True, passes=2) - tr.uv)
+            e = tracker_uv(frames, tr, True) - tr.uv
+            errs["tracker"].append(e)
+            errs["steady"].append(e[60:])
             errs["plain"].append(tracker_uv(frames, tr, False) - tr.uv)
             t0 = time.process_time()
             errs["reference"].append(reference_uv(frames, tr, look.full_scale) - tr.uv)
             t_ref.append((time.process_time() - t0) / tr.uv[:, :, 0].size)
             errs["threshold"].append(threshold_uv(frames, tr) - tr.uv)
-        labels = {"tracker": "posemeter tracker (learned wall, flat-fielded)",
+        labels = {"batch": "`detect spots` (two passes: the wall learned first)",
+                  "tracker": "live tracker (one pass, learns the wall as it goes)",
+                  "steady": "live tracker, frames 60 and later",
                   "plain": "posemeter tracker, no learned wall",
                   "reference": "reference LS fit (Gaussian + plane, scipy, converged)",
                   "threshold": "threshold + connected components + centroid"}

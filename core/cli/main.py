@@ -30,7 +30,7 @@ GROUP_HELP = {
     "calibrate": "calibrate cameras (plane: wall camera; linecams: line-scan cameras)",
     "map": "map image points to a plane",
     "simulate": "write a complete simulated input set and its truth",
-    "detect": "detect features (peaks in line signals, blobs in images)",
+    "detect": "detect features (peaks in line signals, blobs and laser spots in images)",
     "measure": "run a whole measuring chain from raw observations",
     "demo": "run a complete simulated session end to end and print the paper's tables",
 }

@@ -127,16 +127,20 @@ class SpotTracker:
     ``start``: ``{spot id: (u, v)}`` approximate positions in the first frame (the
     rig's ``spot_start``).  ``noise``: grey-level noise 1σ (default: measured on the
     first frame).  ``wall``: a :class:`StaticWall` already learned (e.g. by a first pass
-    over the same frames), else one is learned as the frames come.
+    over the same frames), else one is learned as the frames come; ``marks`` (M, 2) px
+    and ``mark_response`` (M,): fixed marks already known (as :attr:`marks` of another
+    tracker on the same camera, and their search responses).
     """
 
     def __init__(self, start: dict, params: SpotParams = SpotParams(), noise: float | None = None,
-                 wall: StaticWall | None = None, marks=None):
+                 wall: StaticWall | None = None, marks=None, mark_response=None):
         self.ids = tuple(start)
         self.params = params
         self.noise = noise
         self.states = [_State(np.asarray(start[i], float)) for i in self.ids]
         self.marks = np.zeros((0, 2)) if marks is None else np.asarray(marks, float).reshape(-1, 2)
+        self._mark_resp = np.full(len(self.marks), np.inf) if mark_response is None else \
+            np.asarray(mark_response, float).reshape(-1)     # unknown response: always skipped
         self.frames = 0
         self.full_searches = 0
         self.wall: StaticWall | None = wall
@@ -308,6 +312,15 @@ class SpotTracker:
             if a0 < a1 and b0 < b1:
                 w[b0:b1, a0:a1] = 0
 
+    def _add_marks(self, uv, resp) -> None:
+        """Remember fixed marks at ``uv`` (k, 2) with their search responses (k,)."""
+        if len(self.marks):
+            d = np.min(np.hypot(uv[:, None, 0] - self.marks[None, :, 0],
+                                uv[:, None, 1] - self.marks[None, :, 1]), axis=1)
+            uv, resp = uv[d > self.params.mark_radius_px], resp[d > self.params.mark_radius_px]
+        self.marks = np.r_[self.marks, uv]
+        self._mark_resp = np.r_[self._mark_resp, resp]
+
     def _is_spot(self, p, ok, ref_amp) -> np.ndarray:
         P = self.params
         smaj, smin, _ = shape_of(np.where(ok[:, None], p, 1.0))
@@ -329,10 +342,10 @@ class SpotTracker:
                 res[s], rms[s], nsat[s], found[s] = p[j], r[j], ns[j], True
 
     # ------------------------------------------------------------------ full frame
-    def candidates(self, img) -> np.ndarray:
-        """Integer pixels (k, 2) of spot-scale local maxima of a whole frame, strongest
-        first, at most ``max_candidates`` (blur σ 1.5 px minus a coarse background, above
-        ``k_sigma`` × noise)."""
+    def candidates(self, img):
+        """Integer pixels (k, 2) of spot-scale local maxima of a whole frame and their
+        responses (k,), strongest first, at most ``max_candidates`` (blur σ 1.5 px minus
+        a coarse background, above ``k_sigma`` × noise)."""
         f = np.asarray(img, np.float32)
         H, W = f.shape
         sm = cv2.GaussianBlur(f, (0, 0), 1.5)
@@ -344,32 +357,44 @@ class SpotTracker:
         peak = (resp > thr) & (resp >= cv2.dilate(resp, np.ones((7, 7), np.uint8)))
         vv, uu = np.nonzero(peak)
         order = np.argsort(-resp[vv, uu])[:self.params.max_candidates]
-        return np.c_[uu[order], vv[order]]
+        return np.c_[uu[order], vv[order]], resp[vv[order], uu[order]]
 
     def _full_search(self, img, missing, res, rms, nsat, found) -> None:
+        """Candidates of the whole frame, fitted in batches of 8, strongest first, until
+        the missing spots have candidates; known marks (a candidate within
+        ``mark_radius_px`` of one and not 1.5× brighter than it was) are skipped."""
         P = self.params
-        cand = self.candidates(img)
+        cand, resp = self.candidates(img)
+        keep = np.ones(len(cand), bool)
         taken = res[found, :2]
         if len(taken) and len(cand):
             d = np.min(np.hypot(cand[:, None, 0] - taken[None, :, 0],
                                 cand[:, None, 1] - taken[None, :, 1]), axis=1)
-            cand = cand[d > 10]
-        if not len(cand):
-            return
-        p, r, ok, ns = self._fit(img, [tuple(c) for c in cand],
-                                 [np.array([2.5, 2.5, 0.0])] * len(cand), P.start_iterations)
+            keep &= d > 10
+        if len(self.marks) and len(cand):
+            d = np.hypot(cand[:, None, 0] - self.marks[None, :, 0],
+                         cand[:, None, 1] - self.marks[None, :, 1])
+            near = d <= P.mark_radius_px + 1
+            keep &= ~np.any(near & (resp[:, None] < 1.5 * self._mark_resp[None, :]), axis=1)
+        cand, resp = cand[keep], resp[keep]
         amps = [self.states[s].amplitude for s in missing]
         ref = np.nanmin(amps) if np.any(np.isfinite(amps)) else np.nan
-        good = self._is_spot(p, ok, np.full(len(p), ref))
-        # rejected compact candidates are fixed marks of the wall (remembered)
-        rejected = ok & ~good & (p[:, 2] > P.k_sigma * self.noise)
-        if rejected.any():
-            new = p[rejected, :2]
-            if len(self.marks):
-                d = np.min(np.hypot(new[:, None, 0] - self.marks[None, :, 0],
-                                    new[:, None, 1] - self.marks[None, :, 1]), axis=1)
-                new = new[d > P.mark_radius_px]
-            self.marks = np.r_[self.marks, new]
+        ps, rs, nss, goods = [], [], [], []
+        for b in range(0, len(cand), 8):
+            cb = cand[b:b + 8]
+            p, r, ok, ns = self._fit(img, [tuple(c) for c in cb],
+                                     [np.array([2.5, 2.5, 0.0])] * len(cb), P.start_iterations)
+            good = self._is_spot(p, ok, np.full(len(p), ref))
+            # rejected compact candidates are fixed marks of the wall (remembered)
+            rejected = ok & ~good & (p[:, 2] > P.k_sigma * self.noise)
+            if rejected.any():
+                self._add_marks(p[rejected, :2], resp[b:b + 8][rejected])
+            ps.append(p), rs.append(r), nss.append(ns), goods.append(good)
+            if sum(g.sum() for g in goods) >= len(missing):
+                break
+        if not ps:
+            return
+        p, r, ns, good = (np.concatenate(x) for x in (ps, rs, nss, goods))
         gi = np.flatnonzero(good)
         if not gi.size:
             return
@@ -397,9 +422,9 @@ def track_spots(frames, start: dict, params: SpotParams = SpotParams(),
     measures every frame with them (``frames`` must then be re-iterable, or a callable
     returning a fresh iterable)."""
     src = frames if callable(frames) else (lambda: frames)
-    wall, marks = None, None
+    wall, marks, resp = None, None, None
     for _ in range(passes):
-        tr = SpotTracker(start, params, wall=wall, marks=marks)
+        tr = SpotTracker(start, params, wall=wall, marks=marks, mark_response=resp)
         out = [tr.update(f) for f in src()]
-        wall, marks = tr.wall, tr.marks
+        wall, marks, resp = tr.wall, tr.marks, tr._mark_resp
     return out
