@@ -88,7 +88,7 @@ def blocked(tmp_path_factory):
         if wi == 1:
             pk[10:15, 0] = np.nan
         frames = r.render_sequence(tr.uv, tr.cov, pk)
-        _write(d / f"{w.name}.h5", frames, sim.t[idx], w.name)
+        _write(d / f"{w.name}.h5", frames, sim.t_s[idx], w.name)
         for j, k in enumerate(tr.spots):
             start[str(k)] = (tr.uv[0, j] + [-20.0, 25.0]).tolist()
     rig = {"cameras": {w.name: {"calibration": f"{w.name}_camera.json",
@@ -97,7 +97,7 @@ def blocked(tmp_path_factory):
            "spots": {"1": "wall1", "2": "wall1", "3": "wall2", "4": "wall2"},
            "beams": sim.beams_body.tolist(), "spot_start": start}
     (d / "rig.json").write_text(json.dumps(rig))
-    return d, sim.t[idx]
+    return d, sim.t_s[idx]
 
 
 def test_blocked_beam_leaves_its_samples_out_with_one_warning(blocked, capsys, tmp_path):

@@ -251,7 +251,7 @@ def beam_spots(sim, wall_index: int, beam_sigma_mm=(10.0, 6.5), peak=(1.4, 0.7),
     """
     w = sim.walls[wall_index]
     spots = (1, 2) if wall_index == 0 else (3, 4)
-    idx = np.arange(len(sim.t)) if samples is None else np.asarray(samples)
+    idx = np.arange(len(sim.t_s)) if samples is None else np.asarray(samples)
     Cwm = np.swapaxes(sim.R_true[idx], 1, 2)                      # body → world
     N = len(idx)
     uv = np.empty((N, 2, 2))
@@ -337,7 +337,7 @@ def write_wall_image_files(sim, out, n_frames: int, look: WallLook = WallLook(),
     out = Path(out)
     (out / "truth").mkdir(parents=True, exist_ok=True)
     idx = np.arange(n_frames)
-    t = sim.t[idx]
+    t = sim.t_s[idx]
     rng = np.random.default_rng(seed + 7)
     files, start, truth = {}, {}, {}
     for wi, w in enumerate(sim.walls):
