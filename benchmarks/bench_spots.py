@@ -5,6 +5,7 @@ wall-camera twins use.  CPU time of this process (one core, OpenCV on one thread
 
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
@@ -21,6 +22,8 @@ def _cpu(fn, repeat: int = 2) -> float:
 
 def run() -> str:
     import cv2
+
+    load0 = os.getloadavg()[0]
 
     from core.system_a.gaussfit import reference_fit
     from core.system_a.render import WallLook, WallRenderer, beam_spots, wall_marks
@@ -113,4 +116,7 @@ def run() -> str:
     rows.append("|---|---:|---:|")
     for b, t in render_rows:
         rows.append(f"| {b} | {1e3 * t:.2f} | {1 / (2 * t):,.0f} |")
+    rows.append(f"\nMachine load average (1 min) {load0:.1f} at the start, "
+                f"{os.getloadavg()[0]:.1f} at the end ({os.cpu_count()} cores shared with other "
+                "jobs: CPU times rise with the load through shared caches).")
     return "\n".join(rows)
