@@ -9,7 +9,7 @@ import numpy as np
 from devices.pipeline_beams import WindowTracker
 from devices.scene_beams import BeamsScene
 from devices.shmring import ShmRing
-from devices.wallcam import SimWallCamera
+from devices.wallcam import SimWallCamera, Trigger
 
 
 def _read_n(cams, n, timeout=30.0):
@@ -25,7 +25,9 @@ def _read_n(cams, n, timeout=30.0):
 def test_two_cameras_on_one_trigger_share_counters_and_times_without_copies():
     epoch = time.time()
     scene = BeamsScene(0, t0=epoch)
-    cams = [SimWallCamera(n, scene=scene, epoch=epoch, fps=50, slots=256) for n in ("wall1", "wall2")]
+    trig = Trigger(2)                 # both start on the same first frame, whatever the load
+    cams = [SimWallCamera(n, scene=scene, epoch=epoch, fps=50, slots=256, trigger=trig)
+            for n in ("wall1", "wall2")]
     for c in cams:
         c.open()
     try:
