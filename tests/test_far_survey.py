@@ -40,14 +40,18 @@ def write(tmp_path, text, name="pts.gsi"):
 
 def test_real_looking_gsi8_and_gsi16(tmp_path):
     pts = read_points_gsi(write(tmp_path, REAL_GSI))
-    assert list(pts.ids) == ["A102", "103", "P14", "P2"]
-    assert pts.skipped == 2
-    expect = np.array([[12345.0, -54321.0, 1000.0],          # unit 0: mm
+    # block 1 holds polar observations only: reduced from the origin (Hz 179°20'00",
+    # V 90°, SD 12 345 mm); block 4 holds angles only: skipped
+    assert list(pts.ids) == ["A101", "A102", "103", "P14", "P2"]
+    assert pts.skipped == 1 and pts.reduced == 1
+    hz = np.radians(179 + 20 / 60)
+    expect = np.array([[12345 * np.sin(hz), 12345 * np.cos(hz), 0.0],
+                       [12345.0, -54321.0, 1000.0],          # unit 0: mm
                        [-12345.6, 0.1, 1000.5],              # unit 6: 1/10 mm
                        [12345.67, -1.23, 1000.0],            # unit 8: 1/100 mm
                        [-9999.99, 2500.0, -33.33]])
     assert np.allclose(pts.xyz, expect, atol=1e-9)
-    assert list(pts.lines) == [2, 3, 5, 7]
+    assert list(pts.lines) == [1, 2, 3, 5, 7]
     assert guess_format(write(tmp_path, REAL_GSI)) == "gsi"
 
 

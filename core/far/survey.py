@@ -1,17 +1,17 @@
-"""Total-station points: CSV and Leica GSI-8/GSI-16 import, id matching.
+"""Total-station points: CSV and Leica GSI-8/GSI-16 import, duplicates, id matching.
 
 CSV (``INTERFACES.md``): ``id,X,Y,Z``.  Units are mm unless declared: a comment
 line ``# units: m`` (or ``mm``) before the header, a ``unit`` column (``m``/``mm``
 per row; mixing them is an error), or the caller's ``units`` argument.  Two
 declarations that disagree are an error.
 
-Leica GSI: one block per line, words separated by blanks.  A word is
-``WI(2 digits) info(4 chars) sign(+/-) data(8 chars, GSI-8 | 16 chars, GSI-16)``;
-a block starting with ``*`` is GSI-16.  Word 11 holds the point id (leading zeros
-dropped), 81/82/83 easting/northing/height → X/Y/Z.  The last info character of a
-coordinate word is its unit: 0 = 1 mm, 6 = 1/10 mm, 8 = 1/100 mm (1 and 7: 1/1000
-and 1/10000 ft).  Words may come in any order; blocks with no coordinate word
-(angle/distance measurements: words 21, 22, 31, …) are skipped and counted.
+Leica GSI (words, unit digits, the polar reduction of blocks holding only angles and
+a distance): :mod:`core.far.gsi`.
+
+Every coordinate must lie within ±10⁷ mm of the survey's origin (no hall is 10 km
+across: a larger value is a unit or typing error, reported at its line).  A point id
+that appears twice is bad input unless ``duplicates`` says which occurrence to keep
+(ids restart at every new station setup in many field exports).
 """
 
 from __future__ import annotations
@@ -21,20 +21,42 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from core.far.gsi import (
+    ANGLE_NAMES,
+    LENGTH_NAMES,
+    LENGTH_UNITS,
+    MAX_COORD_MM,
+    check_extent,
+    format_gsi,
+    looks_like_gsi,
+    read_gsi,
+)
 from core.io.errors import InputError
 from core.io.fileio import read_table, read_text
 
-#: mm per data unit, by the unit digit of a GSI coordinate word
-GSI_UNITS = {"0": 1.0, "6": 0.1, "8": 0.01, "1": 0.3048, "7": 0.03048}
-GSI_COORD_WORDS = {"81": 0, "82": 1, "83": 2}
+__all__ = ["DUPLICATES", "SurveyPoints", "read_points", "read_points_csv", "read_points_gsi",
+           "guess_format", "format_gsi", "match_ids", "Match"]
+
+#: mm per data unit, by the unit digit of a GSI length word (kept for old callers)
+GSI_UNITS = LENGTH_UNITS
 UNIT_FACTORS = {"mm": 1.0, "m": 1000.0}
+#: what to do with a point id that appears more than once (option ``--duplicates``)
+DUPLICATES = ("error", "first", "last")
 
 
 @dataclass(frozen=True, eq=False)
 class SurveyPoints:
     """Surveyed points: ``ids`` ``(N,)`` str, ``xyz`` ``(N, 3)`` mm (X easting,
     Y northing, Z height as the file has them), ``lines`` source line per point,
-    ``skipped`` blocks without coordinates (GSI), ``format`` ``"csv"``/``"gsi"``."""
+    ``skipped`` blocks that gave no point (GSI: orientation sightings and blocks with
+    neither coordinates nor a distance), ``format`` ``"csv"``/``"gsi"``.
+
+    ``dropped`` the ids of the occurrences left out by ``duplicates`` (``"first"``/
+    ``"last"``; one entry per dropped row, in file order) and ``dropped_lines`` their
+    lines; GSI only: ``polar`` per point (reduced from polar observations),
+    ``stations``, ``orientation``, ``no_data`` block counts and ``reduced_from`` (the
+    words, units and stations the reduction used).
+    """
 
     file: str
     ids: np.ndarray
@@ -43,22 +65,81 @@ class SurveyPoints:
     format: str
     skipped: int = 0
     notes: list[str] = field(default_factory=list)
+    dropped: tuple[str, ...] = ()
+    dropped_lines: tuple[int, ...] = ()
+    duplicates: str = "error"
+    polar: np.ndarray | None = None
+    stations: int = 0
+    orientation: int = 0
+    no_data: int = 0
+    reduced_from: str = ""
 
     def __len__(self) -> int:
         return len(self.ids)
 
+    @property
+    def reduced(self) -> int:
+        """Number of points reduced from polar observations."""
+        return 0 if self.polar is None else int(np.sum(self.polar))
 
-def _check_duplicates(ids, lines, file):
-    order = np.argsort(ids, kind="stable")
-    s = ids[order]
-    same = np.flatnonzero(s[1:] == s[:-1])
-    if same.size:
+    def summary(self) -> str:
+        """What was read, reduced, skipped and dropped, in one line (``posemeter points``
+        prints it on stderr; the survey page of the wizard shows it)."""
+        parts = [f"read {len(self)} points from {self.file} ({self.format})"]
+        if self.format == "gsi":
+            direct = len(self) - self.reduced
+            what = [f"{direct} with coordinates"]
+            if self.reduced:
+                what.append(f"{self.reduced} reduced from polar observations "
+                            f"({self.reduced_from})")
+            parts.append(": " + ", ".join(what))
+            skipped = []
+            if self.orientation:
+                skipped.append(f"{self.orientation} orientation sightings (zero distance)")
+            if self.no_data:
+                skipped.append(f"{self.no_data} blocks with neither coordinates nor a distance")
+            if skipped:
+                parts.append("; skipped " + " and ".join(skipped))
+        if self.dropped:
+            parts.append(f"; --duplicates {self.duplicates}: dropped {len(self.dropped)} "
+                         f"repeated occurrences of {_few(np.unique(self.dropped))} "
+                         f"(lines {_few(list(self.dropped_lines))})")
+        return "".join(parts)
+
+
+def _few(a, n: int = 5) -> str:
+    a = [str(x) for x in a]
+    if len(a) > 1 and all(x.isdigit() for x in a):
+        a.sort(key=int)
+    s = ", ".join(a[:n])
+    return s + (f" and {len(a) - n} more" if len(a) > n else "")
+
+
+def _resolve_duplicates(ids, lines, file, duplicates):
+    """Indices of the rows to keep (file order) and the dropped ``(ids, lines)``."""
+    n = len(ids)
+    if duplicates == "last":
+        _, rfirst = np.unique(ids[::-1], return_index=True)
+        keep = np.sort(n - 1 - rfirst)
+    else:
+        _, first = np.unique(ids, return_index=True)
+        keep = np.sort(first)
+    if len(keep) == n:
+        return np.arange(n), ((), ())
+    if duplicates == "error":
+        order = np.argsort(ids, kind="stable")
+        s = ids[order]
+        same = np.flatnonzero(s[1:] == s[:-1])
         a, b = order[same[0]], order[same[0] + 1]
-        raise InputError(f"duplicate point id {str(ids[b])!r} (also on line {lines[a]}); every "
-                         "surveyed point needs a unique id", file, int(lines[b]))
+        raise InputError(
+            f"duplicate point id {str(ids[b])!r} (also on line {lines[a]}); every surveyed "
+            "point needs a unique id — if the ids restart at a new station, choose the "
+            "occurrence to keep with --duplicates first or --duplicates last", file, int(lines[b]))
+    gone = np.setdiff1d(np.arange(n), keep)
+    return keep, (tuple(str(i) for i in ids[gone]), tuple(int(x) for x in lines[gone]))
 
 
-def read_points_csv(path, units: str | None = None) -> SurveyPoints:
+def read_points_csv(path, units: str | None = None, duplicates: str = "error") -> SurveyPoints:
     """Read ``id,X,Y,Z`` (see the module docstring for units)."""
     spath = str(path)
     if units is not None and units not in UNIT_FACTORS:
@@ -94,76 +175,40 @@ def read_points_csv(path, units: str | None = None) -> SurveyPoints:
             raise InputError(f"the unit column says {kinds[0]} but {unit} was declared", spath)
         factor = np.full(len(t), UNIT_FACTORS[kinds[0]])
     xyz = np.column_stack([t["X"], t["Y"], t["Z"]]) * factor[:, None]
-    ids = t["id"]
-    _check_duplicates(ids, t.lines, spath)
-    return SurveyPoints(spath, ids, xyz, t.lines, "csv")
+    far = np.flatnonzero(~np.all(np.abs(xyz) <= MAX_COORD_MM, axis=1))
+    if far.size:
+        check_extent(xyz[far[0]], spath, int(t.lines[far[0]]))
+    keep, (d_ids, d_lines) = _resolve_duplicates(t["id"], t.lines, spath, duplicates)
+    return SurveyPoints(spath, t["id"][keep], xyz[keep], t.lines[keep], "csv",
+                        dropped=d_ids, dropped_lines=d_lines, duplicates=duplicates)
 
 
-_WORD = re.compile(r"^(\d{2})(.{4})([+-])(.*)$")
-
-
-def _gsi_id(data: str) -> str:
-    s = data.lstrip("0")
-    return s if s else "0"
-
-
-def read_points_gsi(path) -> SurveyPoints:
-    """Read a Leica GSI-8 / GSI-16 file (see the module docstring)."""
+def read_points_gsi(path, duplicates: str = "error") -> SurveyPoints:
+    """Read a Leica GSI-8 / GSI-16 file (words, units and the polar reduction:
+    :mod:`core.far.gsi`)."""
     spath = str(path)
-    ids, xyz, lines = [], [], []
-    skipped = 0
-    for lineno, raw in enumerate(read_text(path).splitlines(), 1):
-        line = raw.strip()
-        if not line:
-            continue
-        gsi16 = line.startswith("*")
-        body = line[1:] if gsi16 else line
-        width = 16 if gsi16 else 8
-        words: dict[str, tuple[str, str, str]] = {}
-        for tok in body.split():
-            m = _WORD.match(tok)
-            if not m or len(m.group(4)) != width:
-                fmt = "GSI-16 (block starts with *)" if gsi16 else "GSI-8"
-                raise InputError(
-                    f"broken GSI word {tok!r}; a {fmt} word is 2 digits of word index, 4 "
-                    f"information characters, a sign and {width} data characters", spath, lineno)
-            wi, info, sign, data = m.groups()
-            if wi in words:
-                raise InputError(f"word {wi} appears twice in one block; one per block is "
-                                 "needed", spath, lineno)
-            words[wi] = (info, sign, data)
-        present = [w for w in GSI_COORD_WORDS if w in words]
-        if not present:
-            skipped += 1
-            continue
-        if len(present) < 3:
-            missing = [w for w in GSI_COORD_WORDS if w not in words]
-            raise InputError(f"block has coordinate word(s) {', '.join(present)} but not "
-                             f"{', '.join(missing)}; easting 81, northing 82 and height 83 are "
-                             "all needed", spath, lineno)
-        if "11" not in words:
-            raise InputError("block has coordinates but no point id (word 11)", spath, lineno)
-        p = np.empty(3)
-        for w, k in GSI_COORD_WORDS.items():
-            info, sign, data = words[w]
-            unit = info[-1]
-            if unit not in GSI_UNITS:
-                raise InputError(f"word {w} has unit digit {unit!r}; 0 (mm), 6 (1/10 mm) or 8 "
-                                 "(1/100 mm) is needed for coordinates", spath, lineno)
-            if not data.isdigit():
-                raise InputError(f"word {w} data {data!r} is not a number; {width} digits are "
-                                 "needed", spath, lineno)
-            p[k] = (-1.0 if sign == "-" else 1.0) * int(data) * GSI_UNITS[unit]
-        ids.append(_gsi_id(words["11"][2]))
-        xyz.append(p)
-        lines.append(lineno)
-    if not ids:
-        raise InputError(f"no block with coordinates (words 81, 82, 83) found ({skipped} blocks "
-                         "without coordinates); a GSI export of coordinates is needed", spath)
-    ids_a = np.array(ids, dtype=str)
-    lines_a = np.array(lines, dtype=np.int64)
-    _check_duplicates(ids_a, lines_a, spath)
-    return SurveyPoints(spath, ids_a, np.array(xyz), lines_a, "gsi", skipped)
+    g = read_gsi(read_text(path), spath)
+    keep, (d_ids, d_lines) = _resolve_duplicates(g.ids, g.lines, spath, duplicates)
+    return SurveyPoints(spath, g.ids[keep], g.xyz[keep], g.lines[keep], "gsi",
+                        g.orientation + g.no_data, dropped=d_ids, dropped_lines=d_lines,
+                        duplicates=duplicates,
+                        polar=g.polar[keep], stations=g.stations, orientation=g.orientation,
+                        no_data=g.no_data, reduced_from=_reduced_from(g))
+
+
+def _reduced_from(g) -> str:
+    if not g.polar.any():
+        return ""
+    words = {"31": "slope distance 31", "32": "horizontal distance 32"}
+    units = ", ".join([ANGLE_NAMES[u] for u in g.angle_units]
+                      + [LENGTH_NAMES[u] for u in g.length_units])
+    where = []
+    if g.stations:
+        where.append(f"{g.stations} station block{'s' if g.stations > 1 else ''} (84/85/86)")
+    if g.origin:
+        where.append("from the origin where no station block precedes them")
+    return (f"Hz 21, zenith angle 22, {' / '.join(words[w] for w in g.distance_words)}, "
+            f"heights 87/88; {units}; {'; '.join(where)}")
 
 
 def guess_format(path) -> str:
@@ -172,48 +217,29 @@ def guess_format(path) -> str:
         s = raw.strip()
         if not s or s.startswith("#"):
             continue
-        return "gsi" if (s.startswith("*") or _WORD.match(s.split()[0])) else "csv"
+        return "gsi" if looks_like_gsi(s) else "csv"
     return "csv"
 
 
-def read_points(path, fmt: str | None = None, units: str | None = None) -> SurveyPoints:
-    """Read total-station points in ``fmt`` (``csv``/``gsi``; guessed when None)."""
+def read_points(path, fmt: str | None = None, units: str | None = None,
+                duplicates: str = "error") -> SurveyPoints:
+    """Read total-station points in ``fmt`` (``csv``/``gsi``; guessed when None).
+
+    ``duplicates`` (one of :data:`DUPLICATES`): a point id that appears twice is bad
+    input (``"error"``, the default: a calibration must not guess), or the first or
+    the last occurrence is kept and the others listed in ``dropped``.
+    """
+    if duplicates not in DUPLICATES:
+        raise ValueError(f"duplicates must be one of {DUPLICATES}, got {duplicates!r}")
     fmt = fmt or guess_format(path)
     if fmt == "gsi":
         if units is not None:
             raise InputError("GSI words carry their own units; --units applies to CSV only",
                              str(path))
-        return read_points_gsi(path)
+        return read_points_gsi(path, duplicates)
     if fmt == "csv":
-        return read_points_csv(path, units)
+        return read_points_csv(path, units, duplicates)
     raise ValueError(fmt)
-
-
-def format_gsi(ids, xyz, gsi16: bool = True, unit: str = "8", angle_blocks: bool = False,
-               rng=None) -> str:
-    """Write points as a GSI block per point (the simulator's survey export).
-
-    With ``angle_blocks`` an angle/distance-only block (words 11, 21, 22, 31) is
-    inserted before every coordinate block, as a real measurement export holds them.
-    """
-    width = 16 if gsi16 else 8
-    star = "*" if gsi16 else ""
-    factor = GSI_UNITS[unit]
-    out = []
-    rng = np.random.default_rng(0) if rng is None else rng
-    for k, (pid, p) in enumerate(zip(ids, np.asarray(xyz, float)), 1):
-        pid_w = f"11{k:04d}+{str(pid).rjust(width, '0')[-width:]}"
-        if angle_blocks:
-            hz, v, d = rng.uniform(0, 360), rng.uniform(80, 100), np.linalg.norm(p)
-            out.append(star + " ".join([
-                pid_w, f"21.324+{int(round(hz * 1e5)):0{width}d}",
-                f"22.324+{int(round(v * 1e5)):0{width}d}", f"31..00+{int(round(d)):0{width}d}"]))
-        words = [pid_w]
-        for wi, val in zip(("81", "82", "83"), p):
-            n = int(round(abs(val) / factor))
-            words.append(f"{wi}..0{unit}{'-' if val < 0 else '+'}{n:0{width}d}")
-        out.append(star + " ".join(words))
-    return "\n".join(out) + "\n"
 
 
 @dataclass(frozen=True)
