@@ -101,18 +101,37 @@ class LineIntrinsics:
 
 
 def intrinsics_from_dict(name: str, d: Mapping[str, Any], file: str = "") -> LineIntrinsics:
-    """Parse one ``cameras.<name>`` entry of ``INTRINSICS.json`` (or ``RIG.json``)."""
+    """Parse one ``cameras.<name>`` entry of ``INTRINSICS.json`` (or ``RIG.json``).
+
+    Every key of the contract (``f_px``, ``u0``, ``k1``, ``k2``, ``pixels``) is
+    required: a missing ``k1`` is a file that lost its distortion, not ``k1 = 0``.
+    The principal point must lie within a sensor length of the sensor and the focal
+    length between 1 px and 1000 sensor lengths (anything else is no line camera and
+    makes the normalised coordinates overflow).
+    """
     from core.io.fileio import json_get
     where = f"cameras.{name}"
+    if not isinstance(d, Mapping):
+        raise InputError(f"{where} must be a JSON object {{\"f_px\": ..., \"u0\": ..., "
+                         f"\"k1\": ..., \"k2\": ..., \"pixels\": ...}}, got {type(d).__name__}",
+                         file)
     f = json_get(d, "f_px", file, "number", where=where)
-    u0 = json_get(d, "u0", file, "number", where=where)
-    k1 = json_get(d, "k1", file, "number", where=where) if "k1" in d else 0.0
-    k2 = json_get(d, "k2", file, "number", where=where) if "k2" in d else 0.0
-    pixels = json_get(d, "pixels", file, "number", where=where) if "pixels" in d else 2048
     if f <= 0:
         raise InputError(f"{where}.f_px is {f}; a positive focal length in pixels is needed", file)
-    if pixels < 2 or pixels != int(pixels):
-        raise InputError(f"{where}.pixels is {pixels}; a whole number ≥ 2 is needed", file)
+    u0 = json_get(d, "u0", file, "number", where=where)
+    k1 = json_get(d, "k1", file, "number", where=where)
+    k2 = json_get(d, "k2", file, "number", where=where)
+    pixels = json_get(d, "pixels", file, "number", where=where)
+    if pixels < 2 or pixels != int(pixels) or pixels > 1e6:
+        raise InputError(f"{where}.pixels is {pixels}; a whole number of pixels, 2 … 10⁶, is "
+                         "needed", file)
+    if not 1.0 <= f <= 1000.0 * pixels:
+        raise InputError(f"{where}.f_px is {f}; a positive focal length in pixels, 1 … "
+                         f"{1000 * int(pixels)}, is needed", file)
+    if not -pixels <= u0 <= 2.0 * pixels:
+        raise InputError(f"{where}.u0 is {u0}; the principal point in pixels, near the "
+                         f"{int(pixels)}-pixel sensor ({-int(pixels)} … {2 * int(pixels)}), "
+                         "is needed", file)
     if abs(k1) > 1 or abs(k2) > 1:
         raise InputError(f"{where}: |k1|, |k2| must be < 1 (got {k1}, {k2})", file)
     return LineIntrinsics(str(name), f, u0, k1, k2, int(pixels))
@@ -260,6 +279,9 @@ class LineRig:
 
 def rig_from_dict(obj: Mapping[str, Any], file: str = "") -> LineRig:
     """Parse ``RIG.json`` (``"kind": "line-camera-rig"``)."""
+    if not isinstance(obj, Mapping):
+        raise InputError(f"a line-camera rig must be a JSON object, got {type(obj).__name__}; "
+                         "the RIG.json of `posemeter calibrate linecams` is needed", file)
     if obj.get("kind") != "line-camera-rig":
         raise InputError(f"'kind' is {obj.get('kind')!r}; a \"line-camera-rig\" file from "
                          "`posemeter calibrate linecams` is needed", file)

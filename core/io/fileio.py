@@ -42,6 +42,9 @@ def atomic_write(path: str | os.PathLike, mode: str = "w", **kwargs) -> Iterator
     On any exception the temporary file is removed and ``path`` is untouched.
     """
     path = Path(path)
+    if path.is_dir():
+        raise InputError("is an existing directory; give the name of a file to write",
+                         str(path))
     directory = path.parent if str(path.parent) else Path(".")
     if not directory.is_dir():
         raise InputError(f"output directory {str(directory)!r} does not exist; create it first",
@@ -239,6 +242,10 @@ def read_table(path: str | os.PathLike, required: Sequence[str],
             continue
         if row[0].lstrip().startswith("#"):
             continue
+        if len(row) > len(header):
+            raise InputError(f"row has {len(row)} fields, the header has {len(header)}; one "
+                             "value per column is needed (decimals with a point, not a comma)",
+                             spath, offset)
         if len(row) < len(header):
             need = max(idx.values()) + 1
             if len(row) < need:
@@ -300,6 +307,9 @@ def _fast_cells(raw_lines: list[str], start: int, idx: dict[str, int], numeric):
     if '"' in text or "#" in text or "\n\n" in text or "\r" in text:
         return None
     n = len(body)
+    ncols = len(raw_lines[start].split(","))
+    if np.any(np.char.count(np.array(body), ",") != ncols - 1):
+        return None      # short or long rows: the general reader checks them
     cells: dict[str, np.ndarray] = {}
     try:
         num = [c for c in idx if c in numeric]
@@ -330,6 +340,9 @@ def read_json(path: str | os.PathLike) -> dict[str, Any]:
         obj = json.loads(text)
     except json.JSONDecodeError as exc:
         raise InputError(f"invalid JSON ({exc.msg})", spath, exc.lineno) from None
+    except RecursionError:
+        raise InputError("JSON nested too deeply to be a posemeter file; one object of "
+                         "a few levels is needed", spath) from None
     if not isinstance(obj, dict):
         raise InputError("the file must hold one JSON object {...}", spath)
     return obj
