@@ -16,7 +16,6 @@ import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import h5py
 import numpy as np
@@ -87,15 +86,24 @@ def _text(node: h5py.Group, name: str, path: str, required: bool = True) -> str 
     return v.decode("utf-8") if isinstance(v, bytes) else str(v)
 
 
-def _json(node: h5py.Group, name: str, path: str, required: bool = True) -> Any:
+def _json(node: h5py.Group, name: str, path: str, required: bool = True) -> dict:
+    """A JSON record of the session: always one object (config, a calibration, the
+    statistics); anything else is a corrupt session."""
     text = _text(node, name, path, required)
     if text is None:
         return {}
     try:
-        return json.loads(text)
+        obj = json.loads(text)
     except json.JSONDecodeError as exc:
         raise InputError(f"corrupt session: {node.name}/{name} is not valid JSON ({exc.msg})",
                          path) from None
+    except RecursionError:
+        raise InputError(f"corrupt session: {node.name}/{name} is JSON nested too deeply",
+                         path) from None
+    if not isinstance(obj, dict):
+        raise InputError(f"corrupt session: {node.name}/{name} is {json.dumps(obj)[:40]}; a "
+                         "JSON object {...} is needed", path)
+    return obj
 
 
 def _verify(ds: h5py.Dataset) -> None:
