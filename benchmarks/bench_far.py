@@ -129,6 +129,65 @@ def bench_peaks(n=100_000) -> str:
     return "\n".join(lines)
 
 
+def _crlb_mu(u, amp, width, gain, read_noise, full_scale=4095.0, background=60.0):
+    """Cramér–Rao bound (px) on the centre from the unclipped samples of a
+    pixel-integrated Gaussian + background (a, μ, σ, b free), per frame."""
+    from scipy.special import erf
+    x = np.arange(-24.0, 25.0)
+    k = np.rint(u)
+
+    def model(p):
+        a, mu, s, b = (p[:, i:i + 1] for i in range(4))
+        ss, d = s * np.sqrt(2.0), x - mu
+        return b + a * 0.5 * (erf((d + 0.5) / ss) - erf((d - 0.5) / ss)) * np.sqrt(2 * np.pi) * s
+
+    p = np.column_stack([amp, u - k, width, np.full(len(u), background)])
+    y = model(p)
+    J = []
+    for i in range(4):
+        dp = np.zeros_like(p)
+        dp[:, i] = 1e-5 * np.maximum(1.0, np.abs(p[:, i]))
+        J.append((model(p + dp) - model(p - dp)) / (2 * dp[:, i:i + 1]))
+    J = np.stack(J, axis=1)                                       # (n, 4, w)
+    w = np.where(y < full_scale - 0.5, 1.0 / (y / gain + read_noise ** 2), 0.0)
+    F = (J * w[:, None, :]) @ J.transpose(0, 2, 1)
+    return np.sqrt(np.linalg.inv(F)[:, 1, 1])
+
+
+def saturated_table(n=3000, seed=21) -> str:
+    """Peak location on clipped frames (12 bit), fit without the clipped samples against
+    the centroid on the same frames and the Cramér–Rao bound; the same frames as
+    float32 give the same answer."""
+    lines = [f"### Saturated frames: {n:,} lines per row, 12-bit, LED σ 1.6–2.4 px", "",
+             "| over full scale | e⁻/count, read noise | flagged | `fit` RMS / px | "
+             "`centroid` RMS / px | Cramér–Rao bound / px | `fit`: uint16 vs float32 | "
+             "saturated lines/s |",
+             "|---|---|---:|---:|---:|---:|---:|---:|"]
+    for over in ((1.2, 2.0), (2.0, 6.0)):
+        for gain, rn in ((1.0, 3.0), (4.0, 1.0)):
+            rng = np.random.default_rng(seed)
+            u = rng.uniform(20, 2027, n)
+            amp = rng.uniform(*over, n) * 4035
+            width = rng.uniform(1.6, 2.4, n)
+            S = simulate_lines(u, amp, width, gain=gain, read_noise=rn, rng=rng)
+            t = _best(lambda S=S: find_peaks(S), 3)
+            fit, cen = find_peaks(S), find_peaks(S, "centroid")
+            f32 = find_peaks(S.astype(np.float32))
+            rms = [np.sqrt(np.mean((pk.u - u[pk.frame]) ** 2)) for pk in (fit, cen)]
+            bound = np.sqrt(np.mean(_crlb_mu(u, amp, width, gain, rn) ** 2))
+            lines.append(f"| {over[0]}–{over[1]}× | {gain:g}, {rn:g} | "
+                         f"{100 * fit.saturated.mean():.1f} % | {rms[0]:.4f} | {rms[1]:.4f} | "
+                         f"{bound:.4f} | {np.max(np.abs(fit.u - f32.u)):.1e} px | "
+                         f"{n / t:,.0f} |")
+    lines += ["", "A clipped top is read from the signal (a run of equal samples at the "
+              "frame's maximum), so integer and float copies of the same frames agree. "
+              "Before, saturation was read from the data type: the same frames as float32 "
+              "were fitted through their clipped tops (0.39 px RMS, up to 1.8 px apart from "
+              "uint16), and uint16 frames were located by the plateau centroid (0.077 px "
+              "RMS at 2–6× over full scale, 1 e⁻/count)."]
+    return "\n".join(lines)
+
+
 def bench_calibration() -> str:
     sim = simulate_far(0)
     lines = ["### One calibration: 4 cameras × 109 points (one core)", "",
@@ -208,7 +267,7 @@ def accuracy() -> str:
 
 def run() -> str:
     return "\n\n".join(["## Far segment (System B)", bench_locate(), bench_peaks(),
-                        bench_calibration(), accuracy()])
+                        saturated_table(), bench_calibration(), accuracy()])
 
 
 if __name__ == "__main__":

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from core.far.peaks import ESTIMATORS, find_peaks, saturation_level, simulate_lines
+from core.far.peaks import ESTIMATORS, find_peaks, simulate_lines
 
 USUAL = dict(amplitude=(1500.0, 3500.0), width=(1.6, 2.4))   # the simulator's LED
 
@@ -68,15 +68,67 @@ def test_saturated_frames_are_flagged_and_still_located():
     u = rng.uniform(50, 2000, 200)
     amp = np.where(np.arange(200) % 2 == 0, 2000.0, 9000.0)   # odd frames clip at 4095
     s = simulate_lines(u, amp, 2.0, rng=rng)
-    assert saturation_level(s) == 4095.0
     pk = find_peaks(s)
     assert np.array_equal(pk.saturated, np.arange(200) % 2 == 1)
     err = pk.u - u
-    assert np.sqrt(np.mean(err[pk.saturated] ** 2)) < 0.1   # the flanks still fix it
-    assert saturation_level(s.astype(float)) is None
+    assert np.sqrt(np.mean(err[pk.saturated] ** 2)) < 0.03   # the flanks fix it
 
 
-def test_float_and_integer_input_agree():
-    u, s = usual_signals(50, seed=6)
-    a, b = find_peaks(s), find_peaks(s.astype(np.float32))
-    assert np.allclose(a.u, b.u, atol=1e-4)
+def saturated_signals(n, seed, over=(1.2, 6.0), width=(1.6, 2.4), bits=12):
+    """LED lines whose peak exceeds the ADC's full scale by the factor ``over``."""
+    rng = np.random.default_rng(seed)
+    u = rng.uniform(20, 2027, n)
+    amp = rng.uniform(*over, n) * (2 ** bits - 1 - 60)
+    return u, simulate_lines(u, amp, rng.uniform(*width, n), rng=rng, bits=bits)
+
+
+@pytest.mark.parametrize("dtype", [np.uint16, np.int32, np.int64, np.float32, np.float64])
+def test_saturation_is_read_from_the_signal_in_every_dtype(dtype):
+    u, s = saturated_signals(300, seed=8)
+    ref = find_peaks(s)
+    assert ref.saturated.mean() > 0.95
+    got = find_peaks(s.astype(dtype))
+    assert np.array_equal(got.frame, ref.frame) and np.array_equal(got.saturated, ref.saturated)
+    np.testing.assert_allclose(got.u, ref.u, atol=1e-6, rtol=0)
+    # a full scale no ADC table knows (a 12-bit camera clipped at 3000 by its gain)
+    s3 = np.minimum(s.astype(np.float64) * 0.7, 3000.0).astype(dtype)
+    pk3 = find_peaks(s3)
+    assert pk3.saturated.mean() > 0.9
+    assert np.sqrt(np.mean((pk3.u - u[pk3.frame])[pk3.saturated] ** 2)) < 0.05
+
+
+def test_unsaturated_frames_are_not_flagged_in_any_dtype():
+    u, s = usual_signals(3000, seed=9)
+    for a in (s, s.astype(np.float32)):
+        assert not find_peaks(a).saturated.any()
+
+
+def test_full_scale_option_flags_a_single_clipped_sample():
+    x = np.arange(256.0)
+    u = np.array([100.2, 150.0])
+    s = np.minimum(60 + 4200 * np.exp(-0.5 * ((x - u[:, None]) / 1.0) ** 2), 4095.0)
+    s[1] = 60 + 1000 * np.exp(-0.5 * ((x - u[1]) / 1.0) ** 2)
+    assert np.sum(s[0] == 4095.0) == 1                       # one clipped sample: no plateau
+    assert not find_peaks(s).saturated.any()
+    pk = find_peaks(s, full_scale=4095.0)
+    assert list(pk.saturated) == [True, False]
+    assert np.max(np.abs(pk.u - u)) < 0.01
+
+
+def test_saturated_peaks_are_fitted_leaving_the_clipped_samples_out():
+    """Frames clipped 2–6× over full scale: the fit without the clipped samples sits at
+    the Cramér–Rao bound of those samples (0.0129 px at 1 e⁻/count, computed for this
+    set in docs/benchmarks.md); the plateau centroid used before gave 0.077 px on them."""
+    u, s = saturated_signals(3000, seed=10, over=(2.0, 6.0))
+    fit = find_peaks(s)
+    assert fit.saturated.all()
+    err = fit.u - u[fit.frame]
+    assert np.sqrt(np.mean(err ** 2)) < 0.015 and abs(np.mean(err)) < 0.002
+    # less shot noise (4 e⁻ per count, 1 count read noise): the 1/100 px regime
+    rng = np.random.default_rng(12)
+    u2 = rng.uniform(20, 2027, 3000)
+    s2 = simulate_lines(u2, rng.uniform(2.0, 6.0, 3000) * 4035, rng.uniform(1.6, 2.4, 3000),
+                        gain=4.0, read_noise=1.0, rng=rng)
+    pk2 = find_peaks(s2)
+    assert pk2.saturated.all()
+    assert np.sqrt(np.mean((pk2.u - u2[pk2.frame]) ** 2)) < 0.009

@@ -21,9 +21,15 @@ pixels)``):
    ``fit`` is the best or within 10 % of the best everywhere (0.025 px on the usual
    LED); the 3-point estimators are 3–4× worse; the centroid is close to ``fit``
    when the background is well estimated, but biased by any background error.
-4. frames with a pixel at or above the saturation level are flagged and located by
-   the window centroid around the centre of the clipped plateau (a clipped top has
-   no shape to fit; the centroid of a symmetric image is unbiased).
+4. a clipped top is read from the signal, never from its data type (the same
+   numbers as ``uint16`` or ``float32`` give the same peaks): a run of ≥ 3 equal
+   samples at the frame's maximum, or of 2 at the batch's highest value, or (option
+   ``full_scale``) a maximum at the ADC's full scale.  Such frames are flagged and
+   located by a Gaussian + background fit to the *unclipped* samples around the
+   plateau (inverse-variance weights for shot noise; start from a log-parabola
+   through the flanks).  On frames clipped 2–6× over full scale this reaches the
+   Cramér–Rao bound of those samples (0.012 px at 1 e⁻/count, 0.007 px at 4 e⁻/count)
+   where the plateau centroid gave 0.077 px (``docs/benchmarks.md``).
 
 Pixel coordinates follow the project convention: 0 is the centre of the first pixel.
 """
@@ -36,8 +42,8 @@ import numpy as np
 
 ESTIMATORS = ("fit", "gauss3", "parabola", "centroid")
 DEFAULT_ESTIMATOR = "fit"
-#: common ADC full scales; integer data saturate at the smallest one ≥ their maximum
-_ADC_LEVELS = (255, 1023, 4095, 16383, 65535)
+#: longest plateau (samples) looked for at a frame's maximum
+_MAX_RUN = 32
 
 
 @dataclass(frozen=True, eq=False)
@@ -58,19 +64,6 @@ class Peaks:
 
     def __len__(self) -> int:
         return len(self.frame)
-
-
-def saturation_level(signals) -> float | None:
-    """Default saturation level: for integer data the smallest common ADC full scale
-    (8/10/12/14/16 bit) at or above the data's maximum; None for float data."""
-    a = np.asarray(signals)
-    if a.dtype.kind not in "iu" or a.size == 0:
-        return None
-    top = int(a.max())
-    for lv in _ADC_LEVELS:
-        if top <= lv:
-            return float(lv)
-    return float(top)
 
 
 def _three_point(yl, y0, yr):
@@ -100,57 +93,106 @@ def _vertex(yl, y0, yr, d):
     return y0 + 0.5 * (yr - yl) * d + 0.5 * (yl - 2.0 * y0 + yr) * d * d
 
 
+def clipped_top(raw, rows, k, full_scale: float | None = None, max_run: int = _MAX_RUN):
+    """Which frames have a clipped top, read from the signal.
+
+    ``raw`` ``(F, P)``; ``rows``/``k`` the frames with a peak and their (first) brightest
+    pixel.  A frame is clipped when its maximum is held by a run of ≥ 3 equal samples,
+    or of 2 equal samples at the batch's highest value (an ADC clips every frame at the
+    same level; two equal samples at a noisy top happen by chance, three do not), or —
+    with ``full_scale`` — when its maximum reaches ``full_scale``.  Returns ``(flag,
+    run, level)``: the flag, the plateau's length from ``k`` (samples) and the level at or
+    above which a sample is clipped (per frame; ``inf`` where not clipped).
+    """
+    n = len(rows)
+    P = raw.shape[1]
+    if not n:
+        return np.zeros(0, bool), np.zeros(0, np.int64), np.zeros(0)
+    top = raw[rows, k]
+    offs = np.arange(max_run)
+    idx = k[:, None] + offs
+    eq = (raw[rows[:, None], np.minimum(idx, P - 1)] == top[:, None]) & (idx < P)
+    run = np.where(eq.all(axis=1), max_run, np.argmin(eq, axis=1))
+    flag = (run >= 3) | ((run >= 2) & (top == top.max()))
+    level = np.where(flag, top.astype(float), np.inf)
+    if full_scale is not None:
+        fs = top >= full_scale
+        flag |= fs
+        level = np.where(fs, np.minimum(level, float(full_scale)), level)
+        # the plateau at or above the full scale (samples may differ above it)
+        over = (raw[rows[:, None], np.minimum(idx, P - 1)] >= full_scale) & (idx < P)
+        run = np.where(fs, np.where(over.all(axis=1), max_run, np.argmin(over, axis=1)), run)
+    return flag, run, level
+
+
 def find_peaks(signals, estimator: str = DEFAULT_ESTIMATOR, min_snr: float = 8.0,
-               half_window: int | None = None, saturation: float | None = None,
-               iterations: int = 5) -> Peaks:
+               half_window: int | None = None, full_scale: float | None = None,
+               iterations: int = 5, saturation: float | None = None) -> Peaks:
     """Locate the brightest LED image of every frame (see the module docstring).
 
-    ``signals`` ``(frames, pixels)`` (or one ``(pixels,)`` line), any real dtype.
-    ``saturation``: level at or above which a pixel is saturated (default
-    :func:`saturation_level`).
+    ``signals`` ``(frames, pixels)`` (or one ``(pixels,)`` line), any real dtype: the
+    same numbers give the same peaks whatever type holds them.  A clipped top is found
+    in the signal (:func:`clipped_top`); ``full_scale`` (the ADC's full scale in signal
+    units, e.g. 4095) also flags a frame whose maximum reaches it.  ``saturation`` is
+    the old name of ``full_scale``.
     """
     if estimator not in ESTIMATORS:
         raise ValueError(f"estimator must be one of {ESTIMATORS}, got {estimator!r}")
+    if full_scale is None:
+        full_scale = saturation
     raw = np.asarray(signals)
     if raw.ndim == 1:
         raw = raw[None, :]
     if raw.ndim != 2 or raw.shape[1] < 3:
         raise ValueError(f"signals must be (frames, pixels ≥ 3), got {raw.shape}")
-    if saturation is None:
-        saturation = saturation_level(raw)
     F, P = raw.shape
     sub = raw[:, ::16].astype(np.float32)
     mid = sub.shape[1] // 2
     bg = np.partition(sub, mid, axis=1)[:, mid]                 # (upper) median
     noise = 1.4826 * np.partition(np.abs(sub - bg[:, None]), mid, axis=1)[:, mid]   # MAD
-    floor = 0.5 if raw.dtype.kind in "iu" else 1e-12
-    noise = np.maximum(noise, floor).astype(float)
+    # quantised data (integers in any type) cannot resolve less than half a count
+    quantised = raw.dtype.kind in "iub" or bool(np.all(sub == np.rint(sub)))
+    noise = np.maximum(noise, 0.5 if quantised else 1e-12).astype(float)
     bg = bg.astype(float)
     k = np.argmax(raw, axis=1)
     rows = np.arange(F)
     top = raw[rows, k].astype(float) - bg
     has = top >= min_snr * noise
     rows, k, bg, noise, top = rows[has], k[has], bg[has], noise[has], top[has]
-    half = np.zeros(len(rows))
-    if saturation is not None:
-        # a clipped top: centre the window on the plateau, not on its first pixel
-        srow = np.flatnonzero(raw[rows, k] >= saturation)
-        if srow.size:
-            clip = raw[rows[srow]] >= saturation
-            left = np.argmax(clip, axis=1)
-            right = P - 1 - np.argmax(clip[:, ::-1], axis=1)
-            k[srow] = (left + right) // 2
-            half[srow] = 0.5 * ((left + right) % 2)
+    saturated, run, level = clipped_top(raw, rows, k, full_scale)
+    ok = ~saturated
     if half_window is None:
-        h = _auto_half_window(raw, rows, k, bg, noise, P)
+        h = _auto_half_window(raw, rows[ok], k[ok], bg[ok], noise[ok], P) if ok.any() else None
     else:
         h = int(half_window)
+    u = np.empty(len(rows))
+    amp = top.copy()
+    width = np.full(len(rows), np.nan)
+    if saturated.any():
+        s = saturated
+        us, a_s, w_s, h_s = _fit_clipped(raw, rows[s], k[s], run[s], level[s], bg[s], noise[s],
+                                         h, iterations, estimator)
+        u[s], amp[s], width[s] = us, a_s, w_s
+        h = h_s if h is None else h
+    if ok.any():
+        u[ok], amp[ok], width[ok] = _locate(raw, rows[ok], k[ok], bg[ok], noise[ok], top[ok],
+                                            h, estimator, iterations)
+    return Peaks(rows, u.astype(float), amp, saturated.astype(bool), top / noise, width)
+
+
+def _window(raw, rows, centre, h):
+    P = raw.shape[1]
     offs = np.arange(-h, h + 1)
-    idx = k[:, None] + offs
+    idx = centre[:, None] + offs
     inside = (idx >= 0) & (idx < P)
     W = raw[rows[:, None], np.clip(idx, 0, P - 1)].astype(float)
-    sat_px = (W >= saturation) if saturation is not None else np.zeros_like(inside)
-    saturated = sat_px.any(axis=1) if len(rows) else np.zeros(0, bool)
+    return offs, inside, W
+
+
+def _locate(raw, rows, k, bg, noise, top, h, estimator, iterations):
+    """Unclipped frames: ``(u, amplitude, width)`` by ``estimator`` in ``k ± h``."""
+    P = raw.shape[1]
+    offs, inside, W = _window(raw, rows, k, h)
     Y = W - bg[:, None]
     yl, y0, yr = Y[:, h - 1], Y[:, h], Y[:, h + 1]
     edge = (k == 0) | (k == P - 1)
@@ -168,7 +210,6 @@ def find_peaks(signals, estimator: str = DEFAULT_ESTIMATOR, min_snr: float = 8.0
         lo = np.maximum(noise, 1e-300)
         ll, l0, lr = (np.log(np.maximum(y, lo)) for y in (yl, y0, yr))
         d = _three_point(ll, l0, lr)
-        d = np.where(half > 0, half, d)
         u = k + d
         amp = np.exp(_vertex(ll, l0, lr, d))
         if estimator == "fit":
@@ -178,19 +219,77 @@ def find_peaks(signals, estimator: str = DEFAULT_ESTIMATOR, min_snr: float = 8.0
             sig0 = np.clip(sig0, 0.5, h)
             u_fit, a_fit, s_fit, ok = _gauss_fit(Y, offs, inside, d, y0, sig0, iterations, h)
             u = np.where(ok, k + u_fit, k + centroid)
-            amp = np.where(ok & ~saturated, a_fit, amp)
+            amp = np.where(ok, a_fit, amp)
             width = np.where(ok, s_fit, np.nan)
-    # a clipped top carries no shape: saturated frames are located by the centroid
-    u = np.where(saturated, k + centroid, u)
     u = np.where(edge, k.astype(float), u)
-    return Peaks(rows, u.astype(float), amp, saturated.astype(bool), top / noise, width)
+    return u, amp, width
 
 
-def _gauss_fit(Y, x, mask, mu0, a0, s0, iterations, h):
-    """Gauss–Newton for ``y = a exp(−(x−μ)²/2σ²) + b`` per row, weights ``mask``."""
+def _fit_clipped(raw, rows, k, run, level, bg, noise, h, iterations, estimator):
+    """Clipped frames: a Gaussian + background fitted to the unclipped samples around
+    the plateau (the clipped ones carry no shape, only a lower bound).  The start comes
+    from a weighted log-parabola through the flanks (weights y², Caruana/Guo); the
+    window reaches ``h`` beyond the plateau's ends.  ``estimator="centroid"`` keeps the
+    background-subtracted centroid (unbiased for a symmetric image).
+    Returns ``(u, amplitude, σ, h)``."""
+    P = raw.shape[1]
+    half_run = (run - 1) / 2.0
+    centre = k + (run - 1) // 2
+    mu0 = half_run - (run - 1) // 2               # 0 or 0.5: the plateau's middle
+    if h is None:     # every frame clipped: the LED width from the flanks of a wide window
+        offs, inside, W = _window(raw, rows, centre, 16)
+        s0 = _flank_sigma(W - bg[:, None], offs, inside, W >= level[:, None], mu0, noise)
+        good = np.isfinite(s0)
+        h = int(np.clip(np.ceil(2.5 * np.median(s0[good])), 4, 16)) if good.any() else 5
+    H = int(min(h + int(np.ceil(run.max() / 2.0)), 64))
+    offs, inside, W = _window(raw, rows, centre, H)
+    clipped = W >= level[:, None]
+    Y = W - bg[:, None]
+    use = inside & ~clipped
+    wpos = np.where(inside, np.clip(Y, 0.0, None), 0.0)
+    centroid = (wpos * offs).sum(axis=1) / np.maximum(wpos.sum(axis=1), 1e-300)
+    amp = level - bg
+    if estimator == "centroid":
+        return centre + centroid, amp, np.full(len(rows), np.nan), h
+    s0 = _flank_sigma(Y, offs, inside, clipped, mu0, noise)
+    s0 = np.where(np.isfinite(s0), s0, h / 2.5)
+    s0 = np.clip(s0, 0.5, H)
+    # the peak that clips at `level` with a plateau of half-width half_run
+    a0 = (level - bg) * np.exp(np.minimum(0.5 * ((half_run + 0.5) / s0) ** 2, 5.0))
+    # shot noise: a sample's variance grows with its signal (noise² at the background)
+    wt = 1.0 / np.sqrt(noise[:, None] ** 2 * (1.0 + np.clip(Y, 0.0, None) / np.maximum(bg, 1.0)[:, None]))
+    u_fit, a_fit, s_fit, ok = _gauss_fit(Y, offs, use, mu0, a0, s0, max(iterations, 8), H, wt)
+    ok &= np.abs(u_fit - mu0) <= half_run + 1.0
+    u = np.where(ok, centre + u_fit, centre + centroid)
+    edge = (k == 0) | (k + run - 1 >= P - 1)
+    u = np.where(edge, centre + mu0, u)
+    return u, np.where(ok, a_fit, amp), np.where(ok, s_fit, np.nan), h
+
+
+def _flank_sigma(Y, x, inside, clipped, mu0, noise):
+    """σ of the weighted log-parabola ``ln y = c0 + c1 x + c2 x²`` through the samples
+    that are neither clipped nor within 3 noise σ of the background (weights y²)."""
+    use = inside & ~clipped & (Y > 3.0 * noise[:, None])
+    w = np.where(use, Y * Y, 0.0)
+    ly = np.log(np.where(use, Y, 1.0))
+    xx = x - mu0[:, None] if np.ndim(mu0) else x
+    X = np.stack([np.ones_like(xx), xx, xx * xx], axis=1)        # (n, 3, w)
+    A = (X * w[:, None, :]) @ X.transpose(0, 2, 1)
+    b = ((X * w[:, None, :]) @ ly[..., None])[..., 0]
+    A += 1e-12 * np.eye(3) * np.trace(A, axis1=1, axis2=2)[:, None, None] + 1e-300 * np.eye(3)
+    c = np.linalg.solve(A, b[..., None])[..., 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s2 = -0.5 / c[:, 2]
+    enough = use.sum(axis=1) >= 3
+    return np.where(enough & (s2 > 0.09) & np.isfinite(s2), np.sqrt(np.abs(s2)), np.nan)
+
+
+def _gauss_fit(Y, x, mask, mu0, a0, s0, iterations, h, weight=None):
+    """Gauss–Newton for ``y = a exp(−(x−μ)²/2σ²) + b`` per row over the samples in
+    ``mask``, each residual scaled by ``weight`` (1/σ of the sample; default 1)."""
     n = len(Y)
     p = np.stack([a0, mu0, s0, np.zeros(n)], axis=1)      # a, μ, σ, b
-    m = mask.astype(float)
+    m = mask.astype(float) if weight is None else mask * weight
     for _ in range(iterations):
         a, mu, s, b = p[:, 0:1], p[:, 1:2], p[:, 2:3], p[:, 3:4]
         z = (x - mu) / s
