@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from core.cli import argtypes as at
 from core.cli.registry import Command
 from core.io.errors import InputError
 from core.io.fileio import write_json
@@ -34,12 +35,12 @@ from core.io.fileio import write_json
 def _add(p: argparse.ArgumentParser) -> None:
     p.add_argument("rig", nargs="?", default=None,
                    help="rig configuration (.json or .toml); default: the simulated rig")
-    p.add_argument("--seconds", type=float, default=5.0, help="acquisition time (s, default 5)")
+    p.add_argument("--seconds", type=at.positive_float, default=5.0, help="acquisition time (s, default 5)")
     p.add_argument("-o", "--output", required=True, help="output directory (created if needed)")
     p.add_argument("--no-record", action="store_true", help="do not write session.h5")
-    p.add_argument("--image-every", type=int, default=6,
+    p.add_argument("--image-every", type=at.positive_int, default=6,
                    help="record every K-th area-camera image (default 6: 10 of 60 fps)")
-    p.add_argument("--line-every", type=int, default=1,
+    p.add_argument("--line-every", type=at.positive_int, default=1,
                    help="record every K-th raw line (default 1: all)")
 
 

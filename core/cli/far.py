@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 import numpy as np
 
+from core.cli import argtypes as at
 from core.cli.common import warn
 from core.cli.registry import Command
 from core.far.linecal import (
@@ -27,7 +27,8 @@ from core.far.linecam import (
     rig_from_dict,
 )
 from core.far.peaks import DEFAULT_ESTIMATOR, ESTIMATORS, find_peaks
-from core.far.survey import match_ids, read_points
+from core.far.survey import DUPLICATES, match_ids, read_points
+from core.io.arrays import load_signals
 from core.io.errors import InputError
 from core.io.fileio import read_json, read_table, write_json, write_table
 from core.stats import position_stats
@@ -35,6 +36,13 @@ from core.stats import position_stats
 
 def _read_obs(path):
     return read_table(path, ["id", "camera", "u"], numeric=["u"])
+
+
+def _add_duplicates(p, what: str) -> None:
+    p.add_argument("--duplicates", choices=DUPLICATES, default="error",
+                   help=f"a point id that appears twice in {what}: error (default), or keep "
+                        "the first or the last occurrence (ids restarting at a new station) "
+                        "and say what was dropped")
 
 
 # --------------------------------------------------------------------------- calibrate
@@ -53,14 +61,16 @@ def _add_calibrate(p: argparse.ArgumentParser) -> None:
                    help="refinement after the linear eq. (6)-(9) solution: plane = eq. (10), "
                         "image = pixel residuals, joint = all cameras and points with the "
                         f"survey noise (default {DEFAULT_REFINEMENT}: best on check points)")
-    p.add_argument("--sigma-px", type=float, default=None,
+    p.add_argument("--sigma-px", type=at.positive_float, default=None,
                    help="pixel noise for --refine joint (default: estimated)")
-    p.add_argument("--survey-sigma", type=float, nargs=2, default=(2.0, 2.0),
-                   metavar=("MM", "PPM"), help="total-station accuracy (default 2 mm + 2 ppm)")
+    p.add_argument("--survey-sigma", type=at.nonnegative_float, nargs=2, default=(2.0, 2.0),
+                   action=at.NotAllZero, metavar=("MM", "PPM"),
+                   help="total-station accuracy (default 2 mm + 2 ppm)")
+    _add_duplicates(p, "POINTS")
 
 
 def _run_calibrate(args) -> int:
-    pts = read_points(args.points, args.points_format, args.units)
+    pts = read_points(args.points, args.points_format, args.units, args.duplicates)
     obs = _read_obs(args.obs)
     spec = read_json(args.intrinsics)
     cams = spec.get("cameras")
@@ -89,14 +99,15 @@ def _run_calibrate(args) -> int:
                                 args.obs, obs.lines[keep])
     order = {pid: i for i, pid in enumerate(pts.ids)}
     S = pts.xyz[[order[i] for i in ids]]
-    if args.sigma_px is not None and not args.sigma_px > 0:
-        raise InputError(f"--sigma-px is {args.sigma_px}; a positive pixel noise is needed")
     cal = calibrate_rig([intr[n] for n in used], ids, S, U, args.refine, args.sigma_px,
                         tuple(args.survey_sigma), file=args.obs)
     out = cal.as_dict()
     out["points_file"] = str(args.points)
+    out["points_read"] = pts.summary()
     out["id_matching"] = match.summary()
     write_json(args.output, out)
+    if pts.dropped or pts.reduced:
+        print(f"posemeter: {pts.summary()}", file=sys.stderr)
     if len(match.obs_only) or len(match.survey_only):   # after success: one error line else
         warn(f"id matching: {match.summary()}; unmatched ids are not used")
     if cal.stats is not None:
@@ -119,15 +130,14 @@ def _add_points(p):
                    help="input format (default: guessed from the content)")
     p.add_argument("--units", choices=("m", "mm"), default=None,
                    help="units of a CSV file (default: as declared in it, else mm)")
+    _add_duplicates(p, "FILE")
 
 
 def _run_points(args) -> int:
-    pts = read_points(args.file, args.format, args.units)
+    pts = read_points(args.file, args.format, args.units, args.duplicates)
     write_table(args.output, {"id": pts.ids, "X": pts.xyz[:, 0], "Y": pts.xyz[:, 1],
                               "Z": pts.xyz[:, 2]})
-    extra = f", skipped {pts.skipped} blocks without coordinates" if pts.format == "gsi" else ""
-    print(f"posemeter: read {len(pts)} points from {args.file} ({pts.format}){extra}",
-          file=sys.stderr)
+    print(f"posemeter: {pts.summary()}", file=sys.stderr)
     return 0
 
 
@@ -184,60 +194,25 @@ def _run_locate(args) -> int:
 # --------------------------------------------------------------------------- detect peaks
 
 
-def _load_signals(path: str) -> np.ndarray:
-    p = Path(path)
-    if not p.is_file():
-        raise InputError("file not found; a .npy file or an HDF5 file with a dataset "
-                         "'signals' is needed", path)
-    with open(p, "rb") as fh:
-        magic = fh.read(8)
-    if magic.startswith(b"\x93NUMPY"):
-        try:
-            a = np.load(p, allow_pickle=False)
-        except (ValueError, OSError) as exc:
-            raise InputError(f"not a readable .npy array ({exc})", path) from None
-    elif magic == b"\x89HDF\r\n\x1a\n":
-        import h5py
-        try:
-            with h5py.File(p, "r") as f:
-                if "signals" not in f or not isinstance(f["signals"], h5py.Dataset):
-                    raise InputError("the HDF5 file has no dataset 'signals'; a dataset "
-                                     "'signals' of shape (frames, pixels) is needed", path)
-                a = f["signals"][()]
-        except OSError as exc:
-            raise InputError(f"unreadable HDF5 file ({exc})", path) from None
-    else:
-        raise InputError("neither a .npy nor an HDF5 file; give signals as (frames, pixels) "
-                         "in a .npy file or an HDF5 dataset 'signals'", path)
-    a = np.asarray(a)
-    if a.dtype.kind not in "iuf":
-        raise InputError(f"signals have dtype {a.dtype}; an integer or float array is needed", path)
-    if a.ndim != 2 or a.shape[0] < 1 or a.shape[1] < 3:
-        raise InputError(f"signals have shape {list(a.shape)}; (frames, pixels) with ≥ 3 pixels "
-                         "is needed", path)
-    if a.dtype.kind == "f" and not np.all(np.isfinite(a)):
-        bad = int(np.flatnonzero(~np.all(np.isfinite(a), axis=1))[0])
-        raise InputError(f"frame {bad} holds NaN or infinite values; finite samples are needed",
-                         path)
-    return a
-
-
 def _add_peaks(p):
     p.add_argument("signals", metavar="SIGNALS", help=".npy or HDF5 (dataset 'signals')")
     p.add_argument("-o", "--output", required=True, metavar="OUT.csv")
     p.add_argument("--estimator", choices=ESTIMATORS, default=DEFAULT_ESTIMATOR,
                    help=f"sub-pixel estimator (default {DEFAULT_ESTIMATOR}: Gaussian fit)")
-    p.add_argument("--min-snr", type=float, default=8.0,
+    p.add_argument("--min-snr", type=at.positive_float, default=8.0,
                    help="peaks lower than this many noise σ above background are no LED")
-    p.add_argument("--saturation", type=float, default=None,
-                   help="saturation level (default: 8/10/12/14/16-bit full scale of integer data)")
+    p.add_argument("--full-scale", "--saturation", dest="full_scale", type=at.positive_float,
+                   default=None, metavar="LEVEL",
+                   help="the ADC's full scale (e.g. 4095): a frame whose maximum reaches it is "
+                        "saturated (saturation is also read from the signal: a run of equal "
+                        "samples at the frame's maximum)")
 
 
 def _run_peaks(args) -> int:
-    a = _load_signals(args.signals)
+    a = load_signals(args.signals)
     if not args.min_snr > 0:
         raise InputError(f"--min-snr is {args.min_snr}; a positive number is needed")
-    pk = find_peaks(a, args.estimator, args.min_snr, saturation=args.saturation)
+    pk = find_peaks(a, args.estimator, args.min_snr, full_scale=args.full_scale)
     write_table(args.output, {"frame": pk.frame, "u": pk.u, "amplitude": pk.amplitude,
                               "saturated": pk.saturated.astype(int), "snr": pk.snr})
     nsat = int(pk.saturated.sum())

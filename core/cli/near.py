@@ -7,6 +7,7 @@ import argparse
 
 import numpy as np
 
+from core.cli import argtypes as at
 from core.cli.common import warn
 from core.cli.registry import Command
 from core.io.errors import InputError
@@ -31,7 +32,7 @@ def _add_pose(p: argparse.ArgumentParser) -> None:
                    help="frame,X,Y,Z,pitch,yaw,roll (+ quality columns)")
     p.add_argument("--method", choices=("lm", "linear"), default="lm",
                    help="lm: linear start then Levenberg–Marquardt (default); linear: eq. 15–18 only")
-    p.add_argument("--sigma", type=float, default=DEFAULT_SIGMA, metavar="PX",
+    p.add_argument("--sigma", type=at.positive_float, default=DEFAULT_SIGMA, metavar="PX",
                    help=f"centroid noise 1σ in px for covariance and ambiguity test (default {DEFAULT_SIGMA})")
     p.add_argument("--details", action="store_true",
                    help="also write the other planar candidate (alt_*) and the linear start "
@@ -41,7 +42,7 @@ def _add_pose(p: argparse.ArgumentParser) -> None:
     p.add_argument("--reference", metavar="REF.csv",
                    help="tilt sensor (t,pitch,roll) or turntable (t,pitch,yaw,roll) file: print "
                         "per-axis errors after zero-offset estimation (needs a t column in OBS.csv)")
-    p.add_argument("--max-lag", type=float, default=0.0, metavar="S",
+    p.add_argument("--max-lag", type=at.nonnegative_float, default=0.0, metavar="S",
                    help="with --reference: also estimate the reference clock's lag within "
                         "±S seconds (default 0: clocks taken as synchronous)")
 
@@ -126,11 +127,11 @@ def _add_blobs(p: argparse.ArgumentParser) -> None:
                    help="an HDF5 file with a dataset 'images' (frames, H, W), or PNG/TIFF files")
     p.add_argument("-o", "--output", required=True, metavar="OUT.csv",
                    help="frame,u,v,area,intensity (one row per blob)")
-    p.add_argument("--k-sigma", type=float, default=6.0, help="threshold in background noise σ")
-    p.add_argument("--min-contrast", type=float, default=20.0, help="minimum threshold above background (grey levels)")
-    p.add_argument("--min-area", type=int, default=2, help="smallest blob (px above threshold)")
-    p.add_argument("--max-area", type=int, default=5000, help="largest blob (px)")
-    p.add_argument("--max-elongation", type=float, default=3.0, help="largest axis ratio of a spot")
+    p.add_argument("--k-sigma", type=at.positive_float, default=6.0, help="threshold in background noise σ")
+    p.add_argument("--min-contrast", type=at.nonnegative_float, default=20.0, help="minimum threshold above background (grey levels)")
+    p.add_argument("--min-area", type=at.positive_int, default=2, help="smallest blob (px above threshold)")
+    p.add_argument("--max-area", type=at.positive_int, default=5000, help="largest blob (px)")
+    p.add_argument("--max-elongation", type=at.float_range(1.0, 1e6), default=3.0, help="largest axis ratio of a spot")
     p.add_argument("--identify", metavar="NAMES",
                    help="also name the four ring LEDs (comma-separated, e.g. I1,I2,I3,I4: +X, +Y, "
                         "−X, −Y of the target) and write only them, with a 'point' column, so the "

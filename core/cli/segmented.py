@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from core.cli import argtypes as at
 from core.cli.near import DEFAULT_SIGMA
 from core.cli.registry import Command
 from core.io.errors import InputError
@@ -25,20 +26,20 @@ def _add_track(p: argparse.ArgumentParser) -> None:
                         "near-only session (as 'simulate near' writes it)")
     p.add_argument("-o", "--output", required=True, metavar="OUT.csv",
                    help="t,X,Y,Z,pitch,yaw,roll,segment,handover,quality,sd_*,outer,inner,command")
-    p.add_argument("--handover", type=float, default=5000.0, metavar="MM",
+    p.add_argument("--handover", type=at.positive_float, default=5000.0, metavar="MM",
                    help="hand-over range (default 5000)")
-    p.add_argument("--band", type=float, default=200.0, metavar="MM",
+    p.add_argument("--band", type=at.nonnegative_float, default=200.0, metavar="MM",
                    help="hysteresis half-width (default 200: near below 4800, far above 5200)")
-    p.add_argument("--confirm", type=int, default=3,
+    p.add_argument("--confirm", type=at.positive_int, default=3,
                    help="good samples of the incoming segment before switching (default 3)")
     p.add_argument("--no-filter", action="store_true",
                    help="output each sample's raw measurement instead of the Kalman filter")
     p.add_argument("--recorded", action="store_true",
                    help="the data were recorded with the rings really switched (do not "
                         "apply the tracker's ring commands to them)")
-    p.add_argument("--sigma", type=float, default=DEFAULT_SIGMA, metavar="PX",
+    p.add_argument("--sigma", type=at.positive_float, default=DEFAULT_SIGMA, metavar="PX",
                    help=f"area-camera centroid noise 1σ (default {DEFAULT_SIGMA})")
-    p.add_argument("--line-sigma", type=float, default=0.1, metavar="PX",
+    p.add_argument("--line-sigma", type=at.positive_float, default=0.1, metavar="PX",
                    help="line-camera peak noise 1σ (default 0.1)")
     p.add_argument("--reference", metavar="REF.csv",
                    help="tilt sensor (t,pitch,roll) or turntable file: print the near segment's "

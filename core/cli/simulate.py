@@ -15,6 +15,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from core.cli import argtypes as at
 from core.cli.common import output_dir
 from core.cli.near import DEFAULT_SIGMA
 from core.cli.registry import Command
@@ -58,7 +59,7 @@ def _non_negative(args, name: str, what: str = "pixels") -> None:
 # --------------------------------------------------------------------------- beams (System A)
 def _beams_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--exact", action="store_true", help="no noise at all (exact data)")
-    p.add_argument("--dropout", type=float, default=0.0,
+    p.add_argument("--dropout", type=at.float_range(0.0, 1.0, hi_open=True), default=0.0,
                    help="probability that a spot is not extracted in a frame (default 0)")
 
 
@@ -76,12 +77,12 @@ def _beams(args):
 
 # --------------------------------------------------------------------------- near (System B)
 def _near_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--frames", type=int, default=600, help="frames per distance (default 600)")
+    p.add_argument("--frames", type=at.positive_int, default=600, help="frames per distance (default 600)")
     p.add_argument("--distances", default="1000,3000", metavar="MM,...",
                    help="target distances in mm (default 1000,3000)")
-    p.add_argument("--sigma", type=float, default=DEFAULT_SIGMA, metavar="PX",
+    p.add_argument("--sigma", type=at.nonnegative_float, default=DEFAULT_SIGMA, metavar="PX",
                    help=f"centroid noise 1σ in px (default {DEFAULT_SIGMA})")
-    p.add_argument("--images", type=int, default=12, help="LED images to render (default 12)")
+    p.add_argument("--images", type=at.nonnegative_int, default=12, help="LED images to render (default 12)")
 
 
 def _parse_distances(text: str) -> tuple[float, ...]:
@@ -106,10 +107,10 @@ def _near(args):
 
 # --------------------------------------------------------------------------- segmented
 def _segmented_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--duration", type=float, default=80.0, help="approach duration in s (default 80)")
-    p.add_argument("--sigma", type=float, default=DEFAULT_SIGMA, metavar="PX",
+    p.add_argument("--duration", type=at.positive_float, default=80.0, help="approach duration in s (default 80)")
+    p.add_argument("--sigma", type=at.nonnegative_float, default=DEFAULT_SIGMA, metavar="PX",
                    help=f"area-camera centroid noise 1σ in px (default {DEFAULT_SIGMA})")
-    p.add_argument("--line-sigma", type=float, default=0.1, metavar="PX",
+    p.add_argument("--line-sigma", type=at.nonnegative_float, default=0.1, metavar="PX",
                    help="line-camera peak noise 1σ in px (default 0.1)")
 
 
@@ -141,7 +142,7 @@ def add_common_options(p: argparse.ArgumentParser) -> None:
     """``-o DIR``, ``--seed`` and ``--no-session``: every kind has them (and ``demo``)."""
     p.add_argument("-o", "--output", required=True, metavar="DIR",
                    help="output directory (created if needed)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--seed", type=at.seed, default=0, help="random seed (default 0)")
     p.add_argument("--no-session", action="store_true",
                    help="do not write DIR/session.h5 (the run recorded as a session)")
 

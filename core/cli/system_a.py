@@ -4,10 +4,12 @@ and the main job ``demo beams`` (the whole simulated chain with the paper's tabl
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 
 import numpy as np
 
+from core.cli import argtypes as at
 from core.cli.common import warn
 from core.cli.registry import Command
 from core.geometry.homography import estimate_sigma
@@ -64,13 +66,13 @@ def read_beams(path: str) -> np.ndarray:
 # --------------------------------------------------------------------------- calibrate plane
 def _add_calibrate(p: argparse.ArgumentParser) -> None:
     p.add_argument("features", metavar="FEATURES.csv", help="id,u,v,X,Y[,lines] (px, wall mm)")
-    p.add_argument("--image-size", nargs=2, type=int, required=True, metavar=("W", "H"),
+    p.add_argument("--image-size", nargs=2, type=at.int_at_least(2), required=True, metavar=("W", "H"),
                    help="image width and height in pixels")
     p.add_argument("-o", "--output", required=True, metavar="CAMERA.json")
     p.add_argument("--collinear", metavar="COLLINEAR.csv", help="more collinear sets: set,u,v,X,Y")
-    p.add_argument("--grid", type=int, default=20, metavar="N",
+    p.add_argument("--grid", type=at.int_at_least(2), default=20, metavar="N",
                    help="flexible target of about N×N points (default 20)")
-    p.add_argument("--sigma", type=float, metavar="PX",
+    p.add_argument("--sigma", type=at.positive_float, metavar="PX",
                    help="feature-extraction noise 1σ in px (default: from --repeats, else from "
                         "the homography residuals)")
     p.add_argument("--repeats", metavar="REPEATS.csv",
@@ -78,7 +80,7 @@ def _add_calibrate(p: argparse.ArgumentParser) -> None:
     p.add_argument("--check", metavar="CHECK.csv",
                    help="verification points id,u,v,X,Y not used in calibration; they select "
                         "the mapping model and are reported")
-    p.add_argument("--center", nargs=2, type=float, metavar=("CX", "CY"),
+    p.add_argument("--center", nargs=2, type=at.finite_float, metavar=("CX", "CY"),
                    help="distortion centre in px (default: image centre ((W-1)/2, (H-1)/2))")
     p.add_argument("--method", default="auto", choices=("auto",) + PLANE_METHODS,
                    help="mapping model to use (default auto: best on --check, else joint)")
@@ -109,6 +111,9 @@ def run_calibrate_plane(features_path: str, image_size, output: str, collinear: 
     W, H = image_size
     if W < 2 or H < 2:
         raise InputError(f"--image-size {W} {H}: width and height must be at least 2 px")
+    if center is not None and not (-0.5 <= center[0] <= W - 0.5 and -0.5 <= center[1] <= H - 0.5):
+        raise InputError(f"--center {center[0]:g} {center[1]:g} is outside the {W}×{H} image; a "
+                         "distortion centre on the image is needed")
     cal = calibrate_plane(feats, (W, H), extra_sets=extra, grid=grid, sigma=sigma,
                           sigma_source=sig_src, check=chk, center=center, cr_form=cr_form,
                           method=method, file=features_path)
@@ -224,6 +229,9 @@ def load_rig(path: str):
     for k in ("1", "2", "3", "4"):
         if k not in spots:
             raise InputError(f"'spots' must name the camera of spots 1-4; spot {k} is missing", path)
+        if not isinstance(spots[k], str):
+            raise InputError(f"'spots.{k}' is {json.dumps(spots[k])[:40]}; the name of a camera "
+                             "(a string) is needed", path)
         if spots[k] not in cams:
             raise InputError(f"spot {k} names camera {spots[k]!r}, which 'cameras' does not define",
                              path)

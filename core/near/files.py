@@ -9,8 +9,10 @@ from pathlib import Path
 
 import numpy as np
 
+from core.io.arrays import check_frames, read_image
 from core.io.errors import InputError
 from core.io.fileio import read_table, write_json, write_table
+from core.io.h5 import h5_dataset, open_h5, read_dataset
 
 
 def read_observations(path, target):
@@ -50,33 +52,30 @@ def read_observations(path, target):
 
 
 
+IMAGES_NEED = "a dataset 'images' of shape (frames, H, W)"
+
+
 class _H5Frames:
-    """Frames of an HDF5 dataset ``images`` read in blocks (the file may exceed memory)."""
+    """Frames of an HDF5 dataset ``images`` read in blocks (the file may exceed memory);
+    the dataset must be stored in the file (no group, dangling or external link) and
+    hold at least one frame of at least 3×3 numbers (:mod:`core.io.h5`)."""
 
     def __init__(self, path: Path, block: int = 64):
-        import h5py
         self.path, self.block = path, block
+        self.file = open_h5(path, IMAGES_NEED)
         try:
-            self.file = h5py.File(path, "r")
-        except OSError as exc:
-            raise InputError(f"not a readable HDF5 file ({exc})", str(path)) from None
-        if "images" not in self.file:
+            self.ds = h5_dataset(self.file, "images", str(path), IMAGES_NEED)
+            check_frames(self.ds.shape, self.ds.dtype, str(path))
+        except InputError:
             self.file.close()
-            raise InputError("no dataset 'images'; an HDF5 file with a dataset 'images' "
-                             "of shape (frames, H, W) is needed", str(path))
-        self.ds = self.file["images"]
-        if self.ds.ndim != 3 or self.ds.dtype.kind not in "uif":
-            shape, dtype = list(self.ds.shape), self.ds.dtype
-            self.file.close()
-            raise InputError(f"dataset 'images' has shape {shape} and type {dtype}; "
-                             "numbers of shape (frames, H, W) are needed", str(path))
+            raise
 
     def __len__(self) -> int:
         return int(self.ds.shape[0])
 
     def __iter__(self):
         for i in range(0, len(self), self.block):
-            arr = self.ds[i:i + self.block]
+            arr = read_dataset(self.ds, str(self.path), np.s_[i:i + self.block])
             if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
                 raise InputError("dataset 'images' holds NaN or infinite values", str(self.path))
             yield from arr
@@ -87,8 +86,8 @@ class _H5Frames:
 
 def load_images(paths):
     """HDF5 file with dataset ``images`` (F, H, W) (read in blocks), or one or more
-    PNG/TIFF files; returns a sized iterable of 2-D frames (close it when done if it has
-    a ``close``)."""
+    PNG/TIFF files (:func:`core.io.arrays.read_image`); returns a sized iterable of 2-D
+    frames (close it when done if it has a ``close``)."""
     paths = list(paths)
     first = Path(paths[0])
     if not first.exists():
@@ -96,22 +95,14 @@ def load_images(paths):
                          "image files", str(first))
     if len(paths) == 1 and first.suffix.lower() in (".h5", ".hdf5", ".hdf"):
         return _H5Frames(first)
-    import cv2
     out = []
     for p in paths:
-        if not Path(p).exists():
-            raise InputError("file not found", str(p))
-        img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
-        if img is None:
-            raise InputError("not a readable image (PNG/TIFF expected)", str(p))
-        if img.ndim == 3:
-            img = cv2.cvtColor(img[..., :3], cv2.COLOR_BGR2GRAY)
+        img = read_image(p)
         if out and img.shape != out[0].shape:
             raise InputError(f"image size {img.shape[::-1]} differs from the first image's "
                              f"{out[0].shape[::-1]}; all images must have one size", str(p))
         out.append(img)
     return out
-
 
 
 def target_json(target) -> dict:
