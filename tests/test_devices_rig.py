@@ -146,6 +146,9 @@ def test_acquire_with_a_bad_rig_exits_2_and_leaves_nothing(tmp_path, capsys):
 
 def test_acquire_rejects_bad_seconds(tmp_path, capsys):
     from app.cli import main
-    assert main(["acquire", "--seconds", "0", "-o", str(tmp_path / "x")]) == 2
-    assert capsys.readouterr().err.startswith("posemeter: error: ")
+    # an option value is checked while parsing (core/cli/argtypes.py): usage + error, exit 2
+    with pytest.raises(SystemExit) as e:
+        main(["acquire", "--seconds", "0", "-o", str(tmp_path / "x")])
+    assert e.value.code == 2
+    assert "error: argument --seconds: must be a positive number" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()

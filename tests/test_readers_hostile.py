@@ -98,3 +98,34 @@ def test_nan_json_constants_are_refused_where_numbers_are_needed(tmp_path):
                                     "kind": "line-camera-rig"}), "nan.json")
     with pytest.raises(InputError, match="u0"):
         rig_from_dict(read_json(p), str(p))
+
+
+def test_a_numerical_warning_becomes_the_one_error_line(tmp_path, capfd):
+    """Any numpy RuntimeWarning left in a command (overflow at 1e308, an all-NaN slice)
+    is bad input: one error line naming the input, exit 2, nothing written."""
+    from core.cli.main import main
+    from core.cli.registry import Command
+    src = tmp_path / "in.csv"
+    src.write_text("x\n1e308\n")
+
+    def add(p):
+        p.add_argument("file")
+        p.add_argument("-o", "--output")
+
+    def run(args):
+        x = read_table(args.file, ["x"])["x"]
+        y = x * 10.0                                  # overflow
+        write_table(args.output, {"y": y})
+        return 0
+
+    def nan_slice(args):
+        np.nanmax(np.full(3, np.nan))
+        return 0
+    cmds = [Command(("boom",), "", add, run), Command(("nanslice",), "", add, nan_slice)]
+    capfd.readouterr()
+    assert main(["boom", str(src), "-o", str(tmp_path / "out.csv")], cmds) == 2
+    err = capfd.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"posemeter: error: {src}: ") and "overflow" in err[0]
+    assert not (tmp_path / "out.csv").exists()
+    assert main(["nanslice", str(src)], cmds) == 2
+    assert "All-NaN" in capfd.readouterr().err

@@ -241,8 +241,9 @@ def _bad_cases(simdir, tmp_path):
     }
 
 
+# "negative sigma" is refused while parsing (usage + error line): tests/test_cli_options.py
 CASES = ["missing file", "missing column", "NaN", "duplicate id", "too few points",
-         "collinear features", "no collinear set", "outside image", "negative sigma",
+         "collinear features", "no collinear set", "outside image",
          "invalid json", "not a plane camera", "parallel beams", "missing z4",
          "no solvable sample", "spot out of range", "duplicate spot", "unknown camera",
          "not a rotation"]

@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import warnings
 from typing import Sequence
 
 import core
@@ -68,12 +69,23 @@ def main(argv: Sequence[str] | None = None, commands: Sequence[Command] = CORE_C
     parser = build_parser(commands)
     args = parser.parse_args(argv)
     try:
-        code = int(args._run(args) or 0)
+        with warnings.catch_warnings():
+            # no library message reaches stderr: a numerical warning (overflow, invalid
+            # value, all-NaN slice) means the input is out of range -> the one error line
+            warnings.simplefilter("ignore")
+            warnings.simplefilter("error", RuntimeWarning)
+            code = int(args._run(args) or 0)
         sys.stdout.flush()   # a closed pipe shows here, inside the handler below
         return code
     except InputError as exc:
         msg = " ".join(str(exc).split())  # exactly one line
         print(f"posemeter: error: {msg}", file=sys.stderr)
+        return 2
+    except RuntimeWarning as exc:
+        where = ", ".join(_input_files(args)) or "input"
+        print(f"posemeter: error: {where}: the values drive the computation out of range "
+              f"(numpy: {' '.join(str(exc).split())}); values of a plausible size are needed",
+              file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("posemeter: interrupted", file=sys.stderr)
@@ -83,6 +95,18 @@ def main(argv: Sequence[str] | None = None, commands: Sequence[Command] = CORE_C
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return 0
+
+
+def _input_files(args: argparse.Namespace) -> list[str]:
+    """The command's arguments that name existing files (for an error without a file)."""
+    out = []
+    for k, v in vars(args).items():
+        if k in ("output", "_run"):
+            continue
+        for x in (v if isinstance(v, (list, tuple)) else [v]):
+            if isinstance(x, str) and os.path.isfile(x):
+                out.append(x)
+    return out
 
 
 #: commands of the layers above the core (composed in :mod:`app.cli`)

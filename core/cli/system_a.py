@@ -220,7 +220,8 @@ def load_rig(path: str):
         pw = json_get(c, "plane_to_world", path, "object", where=where)
         R = json_get(pw, "R", path, "array", (3, 3), where=where + ".plane_to_world")
         tt = json_get(pw, "t", path, "array", (3,), where=where + ".plane_to_world")
-        if np.max(np.abs(R.T @ R - np.eye(3))) > 1e-6 or np.linalg.det(R) < 0:
+        if np.max(np.abs(R)) > 1 + 1e-6 or np.max(np.abs(R.T @ R - np.eye(3))) > 1e-6 \
+                or np.linalg.det(R) < 0:
             raise InputError(f"{where}.plane_to_world.R is not a rotation matrix (orthonormal, "
                              "det +1)", path)
         poses[name] = (R, tt)

@@ -35,6 +35,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from core.far.gsi import MAX_COORD_MM
 from core.geometry.rotation import euler_to_matrix, matrix_to_euler
 from core.io.errors import InputError
 
@@ -197,10 +198,14 @@ def camera_from_dict(name: str, d: Mapping[str, Any], file: str = "") -> LineCam
     intr = intrinsics_from_dict(name, d, file)
     where = f"cameras.{name}"
     R = json_get(d, "R", file, "array", shape=(3, 3), where=where)
-    if np.max(np.abs(R @ R.T - np.eye(3))) > 1e-6 or np.linalg.det(R) < 0:
+    if np.max(np.abs(R)) > 1 + 1e-6 or np.max(np.abs(R @ R.T - np.eye(3))) > 1e-6 \
+            or np.linalg.det(R) < 0:
         raise InputError(f"{where}.R is not a rotation matrix (RᵀR ≠ I or det < 0)", file)
     t1 = json_get(d, "t1", file, "number", where=where)
     t3 = json_get(d, "t3", file, "number", where=where)
+    if not (abs(t1) <= MAX_COORD_MM and abs(t3) <= MAX_COORD_MM):
+        raise InputError(f"{where}: t1 = {t1:g}, t3 = {t3:g} mm put the camera far outside any "
+                         f"hall; |t| ≤ {MAX_COORD_MM:.0e} mm is needed", file)
     return intr.with_extrinsics(R, t1, t3)
 
 

@@ -29,6 +29,8 @@ from core.io.errors import InputError
 
 #: significant digits written for floats in CSV and JSON output
 DIGITS = 12
+#: what is stripped around a cell (not Unicode spaces: '\u00a01' is no plain decimal)
+_ASCII_SPACE = " \t\r\n\f\v"
 
 _UMASK = os.umask(0)
 os.umask(_UMASK)
@@ -252,7 +254,7 @@ def read_table(path: str | os.PathLike, required: Sequence[str],
                 raise InputError(f"row has {len(row)} fields, the header has {len(header)}",
                                  spath, offset)
         for c, i in idx.items():
-            cells[c].append(row[i].strip() if i < len(row) else "")
+            cells[c].append(row[i].strip(_ASCII_SPACE) if i < len(row) else "")
         lines.append(offset)
     if len(lines) < min_rows:
         raise InputError(f"{len(lines)} data rows; at least {min_rows} needed", spath)
@@ -260,6 +262,8 @@ def read_table(path: str | os.PathLike, required: Sequence[str],
     for c in wanted:
         values = cells[c]
         if c in numeric:
+            if isinstance(values, list):
+                _plain_decimals(values, c, spath, lines)
             try:  # fast path; on failure the loop below finds the offending line
                 arr = np.asarray(values, dtype=float)
                 ok = bool(np.all(np.isfinite(arr)))
@@ -294,6 +298,18 @@ def read_table(path: str | os.PathLike, required: Sequence[str],
     return Table(spath, columns, np.asarray(lines, dtype=np.int64), header)
 
 
+def _plain_decimals(values: list[str], column: str, path: str, lines) -> None:
+    """Numbers in files are plain ASCII decimals: Python's ``float`` also takes other
+    scripts' digits (``'١٢'`` → 12.0) and digit separators (``'1_000'``)."""
+    joined = "".join(values)
+    if joined.isascii() and "_" not in joined:
+        return
+    for k, s in enumerate(values):
+        if not s.isascii() or "_" in s:
+            raise InputError(f"column {column} is {s!r}, not a plain decimal number; ASCII "
+                             "digits such as 12.5 or -1e-3 are needed", path, lines[k])
+
+
 def _fast_cells(raw_lines: list[str], start: int, idx: dict[str, int], numeric):
     """The cells of a plain CSV body in C (``np.loadtxt``), or ``None`` when the body
     has anything the general reader must handle (quotes, comments, blank lines, a
@@ -306,6 +322,8 @@ def _fast_cells(raw_lines: list[str], start: int, idx: dict[str, int], numeric):
     text = "\n".join(body)
     if '"' in text or "#" in text or "\n\n" in text or "\r" in text:
         return None
+    if not text.isascii() or "_" in text:
+        return None      # float() takes '١٢' and '1_000': the general reader refuses them
     n = len(body)
     ncols = len(raw_lines[start].split(","))
     if np.any(np.char.count(np.array(body), ",") != ncols - 1):
