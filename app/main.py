@@ -35,6 +35,7 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
+from app import desktop
 from app.acquisition import Acquisition
 from app.dashboard import Dashboard
 from app.devicepanels import CameraPanel, LinePanel, TiltPanel
@@ -251,7 +252,9 @@ class MainWindow(QMainWindow):
 def main(rig: str | None = None, argv: list[str] | None = None) -> int:
     """Run the application; ``rig`` a rig file (``None``: the simulated rig)."""
     app = QApplication.instance() or QApplication(list(argv) if argv else sys.argv[:1])
+    desktop.prepare(app, rig)           # icon, log file (app/desktop.py)
     win = MainWindow(rig, autostart=rig is None)
+    desktop.attach(win, rig)            # Help ▸ About, POSEMETER_QUIT_AFTER
     win.show()
     try:
         return int(app.exec())

@@ -5,6 +5,11 @@
     python3 packaging/bootstrap.py test   # install with test extras, then the test suite
     python3 packaging/bootstrap.py gui    # install, then the application in a window
     python3 packaging/bootstrap.py bench  # install, then the benchmarks
+    python3 packaging/bootstrap.py bundle # install PyInstaller, build dist/posemeter + tarball
+    python3 packaging/bootstrap.py bundle-test  # build the bundle in a temporary folder, run it
+
+``test`` runs the suite without the tests marked ``slow`` (the bundle build:
+pyproject's pytest ``addopts`` deselect them); ``bundle-test`` runs only those.
 
 What it does, in order:
 1. installs the system libraries Qt needs when they are missing (Debian/Ubuntu,
@@ -125,7 +130,19 @@ def main(argv: list[str]) -> int:
         ensure_system_libs(QT_LIBS)
         ensure_venv("test,report")
         env = dict(os.environ, QT_QPA_PLATFORM="offscreen")
+        # tests marked slow (the bundle build) are deselected by pyproject's addopts
         return run([str(venv_python()), "-m", "pytest", *rest], env=env)
+    if step == "bundle":
+        ensure_system_libs(QT_LIBS)
+        ensure_venv("bundle,report")
+        # the build itself: packaging/bundle.py build() (also used by tests/test_bundle.py)
+        return run([str(venv_python()), "packaging/bundle.py", *rest])
+    if step == "bundle-test":
+        ensure_system_libs(QT_LIBS)
+        ensure_venv("test,report,bundle")
+        env = dict(os.environ, QT_QPA_PLATFORM="offscreen")
+        return run([str(venv_python()), "-m", "pytest", "-m", "slow", "tests/test_bundle.py",
+                    *rest], env=env)
     if step == "gui":
         ensure_system_libs({**QT_LIBS, **XCB_LIBS})
         ensure_venv("report")
