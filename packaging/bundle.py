@@ -1,7 +1,7 @@
 """The release build: a PyInstaller one-folder bundle, its tarball and SHA-256.
 
     python packaging/bundle.py [--dist DIR] [--work DIR]    # build (default dist/, build/)
-    python packaging/bundle.py measure [DIR] [--runs N]      # size and start-up times
+    python packaging/bundle.py measure [DIR] [--runs N] [--cold]   # size, start-up times
 
 ``python3 packaging/bootstrap.py bundle`` (``make bundle``) installs the ``bundle`` extra
 (PyInstaller) into ``.venv`` and runs :func:`build` there.  It writes
@@ -193,14 +193,17 @@ def drop_caches() -> bool:
         return False
 
 
-def measure(folder: Path, runs: int = 5) -> dict[str, object]:
+def measure(folder: Path, runs: int = 5, cold: bool = False) -> dict[str, object]:
+    """Size, and start-up times in a clean environment: the first run (after emptying the
+    page cache when ``cold``; root only, it slows every other program for a while) and
+    the median of ``runs`` warm runs."""
     exe = folder / NAME
     home = Path(os.environ.get("TMPDIR", "/tmp")) / f"posemeter-measure-{os.getpid()}"
     home.mkdir(parents=True, exist_ok=True)
     env = clean_env(home)
-    cold = drop_caches()
+    cold = cold and drop_caches()
     v_first = time_version(exe, env)
-    cold_w = drop_caches()
+    cold_w = cold and drop_caches()
     w_first = time_window(exe, env)
     v_warm = [time_version(exe, env) for _ in range(runs)]
     w_warm = [time_window(exe, env) for _ in range(runs)]
@@ -218,8 +221,10 @@ def main(argv: list[str]) -> int:
         ap = argparse.ArgumentParser(prog="bundle.py measure")
         ap.add_argument("folder", nargs="?", default=str(ROOT / "dist" / NAME))
         ap.add_argument("--runs", type=int, default=5)
+        ap.add_argument("--cold", action="store_true",
+                        help="empty the page cache before the first runs (root)")
         a = ap.parse_args(argv[1:])
-        for k, v in measure(Path(a.folder), a.runs).items():
+        for k, v in measure(Path(a.folder), a.runs, a.cold).items():
             print(f"{k:28s} {v:.2f}" if isinstance(v, float) else f"{k:28s} {v}")
         return 0
     ap = argparse.ArgumentParser(prog="bundle.py", description=__doc__.splitlines()[0])
