@@ -20,7 +20,6 @@ to the twin over a loopback socket or a pseudo-terminal.  With no file,
 
 from __future__ import annotations
 
-import sys
 import time
 import tomllib
 from dataclasses import dataclass, field
@@ -37,12 +36,9 @@ from devices.turntable import Turntable
 
 
 def _resources() -> Path:
-    """``resources/`` of the source tree, else the copy a wheel installs under
-    ``<prefix>/share/posemeter/resources`` (pyproject ``data-files``)."""
-    here = Path(__file__).resolve().parent.parent / "resources"
-    if here.is_dir():
-        return here
-    return Path(sys.prefix) / "share" / "posemeter" / "resources"
+    """``resources/`` beside the packages: in the source tree, in site-packages (package
+    data of the wheel, pyproject) and in the PyInstaller bundle (``_internal/``) alike."""
+    return Path(__file__).resolve().parent.parent / "resources"
 
 
 RESOURCES = _resources()
@@ -238,15 +234,16 @@ class Rig:
                                       ).start()
                 self.twins.append(ft)
                 urls[d.name] = ft.path
-        from devices.rig_beams import start_beams_twins
+        from devices.rig_beams import make_trigger, start_beams_twins
         start_beams_twins(self, urls, seed)
+        trigger = make_trigger(self)
         for d in self.cfg.devices:
             params = dict(d.params)
             if d.sim and d.type == "wallcam":
                 from devices.wallcam import SimWallCamera
                 params.pop("source")
                 self.devices.append(SimWallCamera(d.name, scene=self.scene, epoch=self.epoch,
-                                                  **params))
+                                                  trigger=trigger, **params))
                 continue
             if d.sim and d.type == "turntable":
                 params["url"] = urls[d.name]

@@ -65,6 +65,7 @@ def test_contents_and_tarball(built):
     kinds = {p.name for p in (internal / "PySide6" / "Qt" / "plugins").iterdir()}
     assert kinds <= {"platforms", "imageformats"}
     for f in ("resources/rig_simulated.json", "resources/app_rig_near.json",
+              "resources/rig_system_a.json", "resources/system_a/wall1_camera.json",
               "resources/icons/posemeter-256.png", "resources/posemeter.desktop"):
         assert (internal / f).is_file(), f
     for f in ("posemeter.desktop", "posemeter.png", "install-desktop-entry.sh"):

@@ -89,6 +89,7 @@ def test_sdist_and_wheel_carry_the_resources(installed):
     with zipfile.ZipFile(installed["wheel"]) as zf:
         in_wheel = set(zf.namelist())
     for f in ("resources/rig_simulated.json", "resources/app_rig_near.json",
+              "resources/rig_system_a.json", "resources/system_a/wall1_camera.json",
               "resources/posemeter.desktop", "resources/icons/posemeter.svg",
               "resources/icons/posemeter-256.png", "resources/icons/posemeter.ico",
               "resources/icons/posemeter.icns"):
