@@ -2,7 +2,10 @@
 
 Offline and fast: the sdist is built from a copy of the package sources, the wheel from
 the unpacked sdist (so the sdist is proven complete), both with setuptools' PEP 517
-hooks and no build isolation.  The wheel goes into a fresh venv with ``--no-deps``; the
+hooks and no build isolation (the ``test`` extra brings setuptools>=68 and wheel).  In an
+environment made before that extra existed (setuptools < 70.1 without ``wheel``: no
+``bdist_wheel``), the wheel is built by ``pip wheel`` with build isolation instead, which
+fetches the build requirements from the package registry.  The wheel goes into a fresh venv with ``--no-deps``; the
 heavy dependencies (numpy, PySide6, …) are made visible from this interpreter's
 site-packages by a ``.pth`` file (a path in a ``.pth`` file does not run that directory's
 own ``.pth`` files, so the editable install of the source tree stays invisible).
@@ -11,6 +14,7 @@ own ``.pth`` files, so the editable install of the source tree stays invisible).
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import shutil
 import site
@@ -35,6 +39,23 @@ def _hook(src: Path, call: str) -> str:
     return r.stdout.strip().splitlines()[-1]
 
 
+def _can_build_wheels_offline() -> bool:
+    """setuptools here has ``bdist_wheel`` (>= 70.1 has its own; older ones need wheel)."""
+    return (importlib.util.find_spec("setuptools.command.bdist_wheel") is not None
+            or importlib.util.find_spec("wheel") is not None)
+
+
+def _build_wheel(src: Path, dist: Path) -> str:
+    if _can_build_wheels_offline():
+        return _hook(src, f"build_wheel({str(dist)!r})")
+    before = set(dist.glob("*.whl"))
+    r = subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w",
+                        str(dist), str(src)], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    (made,) = set(dist.glob("*.whl")) - before
+    return made.name
+
+
 def _clean_env(**extra: str) -> dict[str, str]:
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME")}
     env.update(QT_QPA_PLATFORM="offscreen", **extra)
@@ -57,7 +78,7 @@ def installed(tmp_path_factory) -> dict[str, Path]:
     with tarfile.open(sdist) as tf:
         tf.extractall(tmp / "unpacked", filter="data")
     (unpacked,) = (tmp / "unpacked").iterdir()
-    wheel = dist / _hook(unpacked, f"build_wheel({str(dist)!r})")
+    wheel = dist / _build_wheel(unpacked, dist)
     assert wheel.suffix == ".whl"
 
     venv = tmp / "venv"
