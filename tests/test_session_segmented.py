@@ -140,7 +140,7 @@ def test_report_shows_raw_lines_and_images(tmp_path):
     from core.near.sim import simulate_near
     from core.session.pipeline_far import record_far_simulation
     from core.session.pipeline_near import record_near_simulation
-    from core.session.report import _raw_figures
+    from core.session.report.figures import _raw_figures
 
     record_far_simulation(tmp_path / "far.h5", simulate_far(0, FarConfig(track_cycles=20)))
     record_near_simulation(tmp_path / "near.h5", simulate_near(0, frames_per_distance=20,
