@@ -65,75 +65,86 @@ def _segment_shading(ax, c: Comparison) -> None:
                        label=f"segment {lab}" if a == edges[0] else None, zorder=0)
 
 
+def _time_panels(c: Comparison, names, ylabel: str, curves, title: str, *, zero: bool = False,
+                 titles=None, legend: bool = True) -> bytes:
+    """One panel per axis against time, the segments shaded; ``curves``: (values (n, k),
+    plot keywords) drawn in order; ``ylabel`` is formatted with the axis name."""
+    MplFigure, _ = _mpl()
+    fig = MplFigure(figsize=(9, 2.2 * len(names) + 0.6), layout="constrained")
+    axs = fig.subplots(len(names), 1, sharex=True, squeeze=False)[:, 0]
+    for i, a in enumerate(names):
+        for y, kw in curves:
+            axs[i].plot(c.t, y[:, i], **kw)
+        if zero:
+            axs[i].axhline(0, color="k", lw=0.6)
+        _segment_shading(axs[i], c)
+        axs[i].set_ylabel(ylabel.format(a))
+        if titles:
+            axs[i].set_title(titles[i], fontsize=9, loc="left")
+        axs[i].grid(alpha=0.3)
+    if legend:
+        axs[0].legend(loc="upper right", fontsize=8)
+    axs[-1].set_xlabel("time / s")
+    fig.suptitle(title)
+    return _png(fig)
+
+
+def _histograms(errors, color: str, xlabels, titles, title: str) -> bytes:
+    """One histogram per axis of ``errors`` (n, k), side by side; non-finite values left out."""
+    MplFigure, _ = _mpl()
+    fig = MplFigure(figsize=(9, 2.8), layout="constrained")
+    axs = fig.subplots(1, errors.shape[1], squeeze=False)[0]
+    for i in range(errors.shape[1]):
+        e = errors[:, i][np.isfinite(errors[:, i])]
+        if len(e):
+            axs[i].hist(e, bins=min(50, max(5, len(e) // 20)), color=color, alpha=0.85)
+        if titles:
+            axs[i].set_title(titles[i], fontsize=9)
+        axs[i].set_xlabel(xlabels[i])
+        axs[i].grid(alpha=0.3)
+    axs[0].set_ylabel("samples")
+    fig.suptitle(title)
+    return _png(fig)
+
+
 def _against_time(c: Comparison, names, meas, ref, unit: str, mk: dict, key: str,
                   what: str, caption: str) -> Figure:
-    """One panel per axis: the measured series over the reference, against time."""
-    MplFigure, _ = _mpl()
-    k = len(names)
-    fig = MplFigure(figsize=(9, 2.2 * k + 0.6), layout="constrained")
-    axs = fig.subplots(k, 1, sharex=True, squeeze=False)[:, 0]
-    for i, a in enumerate(names):
-        axs[i].plot(c.t, ref[:, i], label="reference", **REF_STYLE)
-        axs[i].plot(c.t, meas[:, i], color=COLORS["meas"], label="measured", **mk)
-        _segment_shading(axs[i], c)
-        axs[i].set_ylabel(f"{a} / {unit}")
-        axs[i].grid(alpha=0.3)
-    axs[0].legend(loc="upper right", fontsize=8)
-    axs[-1].set_xlabel("time / s")
-    fig.suptitle(f"{what} against time ({c.label})")
-    return Figure(f"{key}_{c.key}", f"{what} against time — {c.label}", caption, _png(fig))
+    """The measured series over the reference, against time."""
+    png = _time_panels(c, names, "{} / " + unit,
+                       [(ref, dict(label="reference", **REF_STYLE)),
+                        (meas, dict(color=COLORS["meas"], label="measured", **mk))],
+                       f"{what} against time ({c.label})")
+    return Figure(f"{key}_{c.key}", f"{what} against time — {c.label}", caption, png)
 
 
 def _figures_for(c: Comparison, t: dict) -> list[Figure]:
     """Plots of one comparison; a secondary reference (``g_*``) gets only its error plot."""
-    MplFigure, _ = _mpl()
     figs = []
     primary = c.reference_group == c.group
-    n = len(c.t)
-    mk = dict(lw=0.9) if n > 200 else dict(lw=0.9, marker=".", ms=3)
-    if c.axes:
-        k = len(c.axes)
+    mk = dict(lw=0.9) if len(c.t) > 200 else dict(lw=0.9, marker=".", ms=3)
     if c.axes and primary:
         figs.append(_against_time(
             c, c.axes, np.rad2deg(c.att_meas), np.rad2deg(c.att_ref), "°", mk, "attitude",
             "Attitude", "Measured attitude angles (thin blue) over the reference (wide grey). "
             "Angles in degrees, order pitch, yaw, roll."))
     if c.axes:
-        fig = MplFigure(figsize=(9, 2.2 * k + 0.6), layout="constrained")
-        axs = fig.subplots(k, 1, sharex=True, squeeze=False)[:, 0]
-        for i, a in enumerate(c.axes):
-            axs[i].plot(c.t, c.err_raw[:, i], color=COLORS["raw"], label="raw", alpha=0.8, **mk)
-            axs[i].plot(c.t, c.err_aligned[:, i], color=COLORS["aligned"],
-                        label="alignment removed", **mk)
-            axs[i].axhline(0, color="k", lw=0.6)
-            _segment_shading(axs[i], c)
-            axs[i].set_ylabel(f"{a} error / ′")
-            axs[i].grid(alpha=0.3)
-        axs[0].legend(loc="upper right", fontsize=8)
-        axs[-1].set_xlabel("time / s")
-        fig.suptitle(f"Attitude error against the reference ({c.label})")
+        png = _time_panels(c, c.axes, "{} error / ′",
+                           [(c.err_raw, dict(color=COLORS["raw"], label="raw", alpha=0.8, **mk)),
+                            (c.err_aligned, dict(color=COLORS["aligned"],
+                                                 label="alignment removed", **mk))],
+                           f"Attitude error against the reference ({c.label})", zero=True)
         figs.append(Figure(f"attitude_error_{c.key}", f"Attitude error — {c.label}",
                            "Measured minus reference, in arcminutes (1′ = 1/60°), raw (orange) and "
                            "after removing the fixed misalignment between the reference and the "
-                           "measuring frame (blue). Compare seed 000 Fig. 9.", _png(fig)))
+                           "measuring frame (blue). Compare seed 000 Fig. 9.", png))
     if c.axes and primary:
-        fig = MplFigure(figsize=(9, 2.8), layout="constrained")
-        axs = fig.subplots(1, k, squeeze=False)[0]
-        for i, a in enumerate(c.axes):
-            e = c.err_aligned[:, i]
-            e = e[np.isfinite(e)]
-            if len(e):
-                axs[i].hist(e, bins=min(50, max(5, len(e) // 20)), color=COLORS["aligned"],
-                            alpha=0.85)
-            st = t["attitude"]["aligned"][a]
-            axs[i].set_title(f"{a}: mean {_f(st['mean'])}′, 1σ {_f(st['std'])}′", fontsize=9)
-            axs[i].set_xlabel("error / ′")
-            axs[i].grid(alpha=0.3)
-        axs[0].set_ylabel("samples")
-        fig.suptitle(f"Attitude error histograms, alignment removed ({c.label})")
+        st = t["attitude"]["aligned"]
+        png = _histograms(c.err_aligned, COLORS["aligned"], ["error / ′"] * len(c.axes),
+                          [f"{a}: mean {_f(st[a]['mean'])}′, 1σ {_f(st[a]['std'])}′"
+                           for a in c.axes],
+                          f"Attitude error histograms, alignment removed ({c.label})")
         figs.append(Figure(f"attitude_hist_{c.key}", f"Attitude error histograms — {c.label}",
-                           "Distribution of the attitude errors after alignment removal.",
-                           _png(fig)))
+                           "Distribution of the attitude errors after alignment removal.", png))
     if c.pos_meas is not None and primary:
         figs.append(_against_time(
             c, L.POSITION, c.pos_meas, c.pos_ref, "mm", mk, "position", "Position",
@@ -141,34 +152,19 @@ def _figures_for(c: Comparison, t: dict) -> list[Figure]:
             "Shaded bands mark the active segment where recorded."))
     if c.pos_meas is not None:
         d = c.pos_meas - c.pos_ref
-        fig = MplFigure(figsize=(9, 7.2), layout="constrained")
-        axs = fig.subplots(3, 1, sharex=True)
-        for i, a in enumerate(L.POSITION):
-            axs[i].plot(c.t, d[:, i], color=COLORS["meas"], **mk)
-            axs[i].axhline(0, color="k", lw=0.6)
-            _segment_shading(axs[i], c)
-            rm = t.get("position", {}).get("rmse_mm", {}).get(a, float("nan"))
-            axs[i].set_ylabel(f"{a} error / mm")
-            axs[i].set_title(f"{a}: RMSE {_f(rm, 2)} mm", fontsize=9, loc="left")
-            axs[i].grid(alpha=0.3)
-        axs[-1].set_xlabel("time / s")
-        fig.suptitle(f"Position error against the reference ({c.label})")
+        rmse = t.get("position", {}).get("rmse_mm", {})
+        png = _time_panels(c, L.POSITION, "{} error / mm", [(d, dict(color=COLORS["meas"], **mk))],
+                           f"Position error against the reference ({c.label})", zero=True,
+                           titles=[f"{a}: RMSE {_f(rmse.get(a, float('nan')), 2)} mm"
+                                   for a in L.POSITION], legend=False)
         figs.append(Figure(f"position_error_{c.key}", f"Position error — {c.label}",
                            "Measured minus reference position per axis, in mm (compare seed 001 "
-                           "Fig. 13).", _png(fig)))
+                           "Fig. 13).", png))
     if c.pos_meas is not None and primary:
-        fig = MplFigure(figsize=(9, 2.8), layout="constrained")
-        axs = fig.subplots(1, 3)
-        for i, a in enumerate(L.POSITION):
-            e = d[:, i][np.isfinite(d[:, i])]
-            if len(e):
-                axs[i].hist(e, bins=min(50, max(5, len(e) // 20)), color=COLORS["meas"], alpha=0.85)
-            axs[i].set_xlabel(f"{a} error / mm")
-            axs[i].grid(alpha=0.3)
-        axs[0].set_ylabel("samples")
-        fig.suptitle(f"Position error histograms ({c.label})")
+        png = _histograms(d, COLORS["meas"], [f"{a} error / mm" for a in L.POSITION], None,
+                          f"Position error histograms ({c.label})")
         figs.append(Figure(f"position_hist_{c.key}", f"Position error histograms — {c.label}",
-                           "Distribution of the position errors per axis.", _png(fig)))
+                           "Distribution of the position errors per axis.", png))
     return figs
 
 
