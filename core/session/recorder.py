@@ -23,15 +23,9 @@ flush plus, in groups with raw lines, less than one chunk (256 lines of 2048 px)
 from __future__ import annotations
 
 import contextlib
-import datetime as _dt
-import getpass
 import os
-import platform
-import socket
-import sys
 import threading
 import uuid as _uuid
-from pathlib import Path
 from typing import Any, Mapping
 
 import h5py
@@ -39,58 +33,17 @@ import numpy as np
 
 import core
 from core.session import layout as L
+from core.session.writing import (
+    TEXT,
+    as_column,
+    default_provenance,
+    link_default_plots,
+    utc_now,
+    write_text,
+)
 
-_STR = h5py.string_dtype("utf-8")
 #: rows of at least this many values (raw lines, images) are compressed and checksummed
 WIDE_ROW_VALUES = 256
-
-
-def utc_now() -> str:
-    """The current time as ISO 8601 UTC with microseconds (``2026-12-12T20:45:21.123456Z``)."""
-    return _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%S.%fZ")
-
-
-def default_provenance() -> dict[str, str]:
-    """What every session records about where it came from."""
-    try:
-        user = getpass.getuser()
-    except Exception:  # no user name in a container is not an error
-        user = ""
-    return {
-        "program": "posemeter",
-        "posemeter_version": core.__version__,
-        "command": " ".join([Path(sys.argv[0]).name] + sys.argv[1:]) if sys.argv else "",
-        "host": socket.gethostname(),
-        "user": user,
-        "pid": str(os.getpid()),
-        "python_version": platform.python_version(),
-        "h5py_version": h5py.__version__,
-        "hdf5_version": h5py.version.hdf5_version,
-        "numpy_version": np.__version__,
-        "operator_note": "",
-    }
-
-
-def write_text(group: h5py.Group, name: str, text: str, **attrs) -> h5py.Dataset:
-    """A scalar UTF-8 text dataset (``units=""``), replacing any dataset of that name."""
-    if name in group:
-        del group[name]
-    ds = group.create_dataset(name, data=str(text), dtype=_STR)
-    ds.attrs["units"] = ""
-    for k, v in attrs.items():
-        ds.attrs[k] = v
-    return ds
-
-
-def _as_column(value: Any, name: str) -> np.ndarray:
-    a = np.asarray(value)
-    if a.ndim == 0:
-        raise ValueError(f"column {name!r} must be an array with one row per sample, got a scalar")
-    if a.dtype.kind in "USO":
-        a = np.asarray(a, dtype=str)
-    elif a.dtype.kind not in "biuf":
-        raise ValueError(f"column {name!r} has unsupported dtype {a.dtype}")
-    return a
 
 
 class SessionRecorder:
@@ -230,7 +183,7 @@ class SessionRecorder:
             raise RuntimeError("session recorder is closed")
         if section not in L.SERIES_SECTIONS:
             raise ValueError(f"section must be one of {L.SERIES_SECTIONS}, got {section!r}")
-        cols = {str(k): _as_column(v, k) for k, v in columns.items()}
+        cols = {str(k): as_column(v, k) for k, v in columns.items()}
         if not cols:
             raise ValueError("append needs at least one column")
         lengths = {len(a) for a in cols.values()}
@@ -289,7 +242,7 @@ class SessionRecorder:
             u = col_units[name]
             tail = a.shape[1:]
             is_str = a.dtype.kind == "U"
-            dtype = _STR if is_str else a.dtype
+            dtype = TEXT if is_str else a.dtype
             kw: dict[str, Any] = {}
             if name in wide:
                 rows = wide_rows
@@ -319,39 +272,7 @@ class SessionRecorder:
         if aux:
             g.attrs["auxiliary_signals"] = aux
         self._columns[(section, group)] = spec
-        self._update_plots(section, group, order, spec)
-
-    def _update_plots(self, section: str, group: str, order, spec) -> None:
-        """Hard-link the default plots (``attitude``, ``position``, ``data``) into the entry."""
-        e = self._entry
-        g = e[section][group]
-        axis = order[0]
-
-        def link(plot: str, names: list[str]) -> None:
-            p = e.create_group(plot, track_order=True)
-            p.attrs["NX_class"] = "NXdata"
-            for n in [axis] + names:
-                p[n] = g[n]  # hard link: same dataset, no copy
-            p.attrs["signal"] = names[0]
-            if len(names) > 1:
-                p.attrs["auxiliary_signals"] = names[1:]
-            p.attrs["axes"] = [axis] + ["."] * len(spec[names[0]][1])
-            p.attrs[f"{axis}_indices"] = 0
-            p.attrs["title"] = f"{plot}: {section}/{group}"
-
-        if section == "results":
-            if "attitude" not in e and all(n in spec for n in L.ANGLES) and axis not in L.ANGLES:
-                link("attitude", list(L.ANGLES))
-            if "position" not in e and all(n in spec for n in L.POSITION) and axis not in L.POSITION:
-                link("position", list(L.POSITION))
-        elif section == "streams" and "data" not in e:
-            sig = g.attrs["signal"]
-            if sig != axis:
-                link("data", [sig])
-        for plot in L.PLOT_GROUPS:
-            if plot in e:
-                e.attrs["default"] = plot
-                break
+        link_default_plots(self._entry, section, group, order, spec)
 
     # ------------------------------------------------------------------ flushing
     def _write_pending(self, final: bool = False) -> None:
