@@ -8,6 +8,7 @@ import time
 
 import numpy as np
 import pytest
+from helpers import wait_for
 
 from devices.base import Device, Frame
 from devices.engine import Aligner, Engine, Ring
@@ -15,8 +16,6 @@ from devices.linecam_board import LineBoard
 from devices.rigconfig import Rig, load_rig
 from devices.scene import SimpleScene
 from devices.sim_board import FakeLineBoard
-
-WAIT = 15.0
 
 
 class Counting(Device):
@@ -42,13 +41,6 @@ class Counting(Device):
         out = [Frame(self.name, self.k + i, now, now, "x", None) for i in range(n)]
         self.k += n
         return out
-
-
-def wait_for(cond, timeout=WAIT):
-    end = time.monotonic() + timeout
-    while not cond():
-        assert time.monotonic() < end, "timed out"
-        time.sleep(0.01)
 
 
 def test_ring_drops_oldest_and_counts():

@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 import pytest
+from helpers import WAIT, read_until, wait_for
 
 from core.far.peaks import find_peaks
 from devices.base import DeviceError, State
@@ -14,24 +15,12 @@ from devices.engine import Engine
 from devices.linecam_board import LineBoard
 from devices.sim_board import FakeLineBoard
 
-WAIT = 15.0   # generous: the machine is shared
-
 
 @pytest.fixture
 def board():
     fb = FakeLineBoard(camera_id=1, camera="1R", line_rate_hz=2000).start()
     yield fb
     fb.stop()
-
-
-def read_until(dev, cond, timeout=WAIT):
-    out = []
-    end = time.monotonic() + timeout
-    while not cond(out):
-        if time.monotonic() > end:
-            raise AssertionError(f"condition not met in {timeout} s; {len(out)} frames")
-        out += dev.read(0.05)
-    return out
 
 
 def drain(dev, quiet=0.3, limit=WAIT):
@@ -189,15 +178,11 @@ def test_board_that_disappears_and_comes_back_is_retried_by_the_engine(board):
     eng.subscribe(events.append, "events")
     eng.start()
     try:
-        end = time.monotonic() + WAIT
-        while len(frames) < 100 and time.monotonic() < end:
-            time.sleep(0.01)
+        wait_for(lambda: len(frames) >= 100)
         board.inject("disconnect", 0.4)
-        while board.stats["connections"] < 2 and time.monotonic() < end:
-            time.sleep(0.01)
+        wait_for(lambda: board.stats["connections"] >= 2)
         n = len(frames)
-        while len(frames) < n + 200 and time.monotonic() < end:
-            time.sleep(0.01)
+        wait_for(lambda: len(frames) >= n + 200)
         dev.pause()
         time.sleep(0.3)
     finally:

@@ -6,24 +6,13 @@ import time
 
 import numpy as np
 import pytest
+from helpers import read_until, wait_for
 
 from devices.base import DeviceError, State
 from devices.engine import Engine
 from devices.scene import SimpleScene
 from devices.sim_tilt import FakeInclinometer
 from devices.tiltsensor import TiltSensor
-
-WAIT = 15.0
-
-
-def read_until(dev, cond, timeout=WAIT):
-    out = []
-    end = time.monotonic() + timeout
-    while not cond(out):
-        if time.monotonic() > end:
-            raise AssertionError(f"condition not met in {timeout} s ({len(out)} samples)")
-        out += dev.read(0.05)
-    return out
 
 
 def settle(dev, fake, seconds=0.3):
@@ -169,15 +158,11 @@ def test_port_that_disappears_and_comes_back(tmp_path):
         eng.subscribe(events.append, "events")
         eng.start()
         try:
-            end = time.monotonic() + WAIT
-            while len(frames) < 5 and time.monotonic() < end:
-                time.sleep(0.01)
+            wait_for(lambda: len(frames) >= 5)
             fake.inject("unplug", 0.4)
-            while eng.stats()["tilt"].get("connects", 0) < 2 and time.monotonic() < end:
-                time.sleep(0.01)
+            wait_for(lambda: eng.stats()["tilt"].get("connects", 0) >= 2)
             n = len(frames)
-            while len(frames) < n + 5 and time.monotonic() < end:
-                time.sleep(0.01)
+            wait_for(lambda: len(frames) >= n + 5)
         finally:
             eng.stop()
         st = eng.stats()["tilt"]

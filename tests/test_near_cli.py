@@ -8,6 +8,7 @@ import cv2
 import h5py
 import numpy as np
 import pytest
+from helpers import run
 
 from core.cli.main import main
 from core.geometry.camera import camera_from_fov, project
@@ -24,12 +25,6 @@ def simdir(tmp_path_factory):
     assert main(["simulate", "near", "-o", str(d), "--seed", "3", "--frames", "200",
                  "--images", "6"]) == 0
     return d
-
-
-def run(args, capsys):
-    code = main([str(a) for a in args])
-    out, err = capsys.readouterr()
-    return code, out, err
 
 
 def assert_bad(args, capsys, output, needle):

@@ -10,17 +10,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import run
 
 from core.cli.main import main
 from core.io.fileio import read_table
 
 ROOT = Path(__file__).resolve().parent.parent
-
-
-def run(argv, capsys):
-    code = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return code, out, err
 
 
 @pytest.fixture(scope="module")
