@@ -180,9 +180,11 @@ def _add_demo(p: argparse.ArgumentParser) -> None:
 
 def _run_demo(args) -> int:
     from core.cli.simulate import beams_config
+    from core.session.pipeline_beams import record_beams_simulation
     from core.system_a.demo import run_demo
 
-    return run_demo(args.output, args.seed, beams_config(args), session=not args.no_session)
+    return run_demo(args.output, args.seed, beams_config(args),
+                    record=None if args.no_session else record_beams_simulation)
 
 
 COMMANDS = [

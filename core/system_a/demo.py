@@ -54,9 +54,12 @@ def _attitude_csv(path: Path, t_s, m) -> None:
 
 
 def run_demo(output, seed: int = 0, config: BeamsRigConfig | None = None,
-             session: bool = True) -> int:
+             record=None) -> int:
     """The main job; prints the tables, writes to ``output``; returns 0 when the paper's
-    figures are met, else :data:`EXIT_FAIL`."""
+    figures are met, else :data:`EXIT_FAIL`. ``record(path, sim, calibrations=...)`` writes
+    the session (the caller passes
+    :func:`core.session.pipeline_beams.record_beams_simulation`: sessions are a layer
+    above the systems); None writes none."""
     t0 = time.perf_counter()
     out = Path(output)
     sim = simulate_beams(seed, config)
@@ -136,9 +139,8 @@ def run_demo(output, seed: int = 0, config: BeamsRigConfig | None = None,
     })
     write_json(out / "summary.json", summary)
     note = ""
-    if session:
-        from core.session.pipeline_beams import record_beams_simulation
-        record_beams_simulation(out / "session.h5", sim, calibrations=records)
+    if record is not None:
+        record(out / "session.h5", sim, calibrations=records)
         note = f", session {out}/session.h5 (posemeter report {out}/session.h5)"
     print(f"{'PASS' if ok else 'FAIL'}: results in {out}/attitude.csv, {out}/summary.json, "
           f"calibrations {out}/wall1_camera.json, {out}/wall2_camera.json{note} "
