@@ -20,15 +20,21 @@ from core.geometry.rotation import (
 from core.io.errors import InputError
 from core.stats import attitude_report, estimate_alignment
 from core.system_a import beams, tsai
+from core.system_a.chain import measure_attitude, rig_from_dict
 from core.system_a.crossratio import CollinearSet, cross_ratio, estimate_k1
 from core.system_a.planecal import (
     Features,
     calibrate_plane,
     flexible_target,
-    plane_to_world,
     point_errors,
 )
-from core.system_a.sim import BeamsRigConfig, WallCameraTruth, nine_point_layout, simulate_beams
+from core.system_a.sim import (
+    BeamsRigConfig,
+    WallCameraTruth,
+    nine_point_layout,
+    rig_record,
+    simulate_beams,
+)
 
 SIZE = (1280, 1024)
 CENTER = ((SIZE[0] - 1) / 2, (SIZE[1] - 1) / 2)
@@ -328,17 +334,14 @@ def test_exact_simulation_gives_exact_attitude():
 def test_noisy_sweep_reaches_the_paper_through_calibrated_cameras():
     """Paper §4.2: < 1′ (1σ) on every axis, roll and yaw max < 1.5′, pitch max < 3′."""
     sim = simulate_beams(7)
-    maps = []
+    records = {}
     for w in sim.walls:
         f = Features(w.feature_ids, w.feature_uv, w.feature_xy,
                      tuple(tuple(s.split(";")) for s in w.feature_lines))
-        maps.append(calibrate_plane(f, SIZE, check=(w.check_uv, w.check_xy)).mapping)
-    P = np.empty_like(sim.spots_world)
-    for k in range(4):
-        w, m = sim.walls[k // 2], maps[k // 2]
-        xy = m.image_to_plane(sim.spots_uv[:, k])
-        P[:, k] = plane_to_world(xy, w.R_pw, w.t_pw)
-    rep = attitude_report(beams.attitude(P, sim.beams_body), euler_to_matrix(sim.table_angles))
+        records[w.name] = calibrate_plane(f, SIZE, check=(w.check_uv, w.check_xy)).record
+    m = measure_attitude(rig_from_dict(rig_record(sim), records), sim.spots_uv)
+    assert m.valid.all()
+    rep = attitude_report(m.R, euler_to_matrix(sim.table_angles))
     a = rep["aligned"]
     assert all(a[k].std < 1.0 for k in a)
     assert a["yaw"].max_abs < 1.5 and a["roll"].max_abs < 1.5 and a["pitch"].max_abs < 3.0
