@@ -2,7 +2,7 @@
 
 :class:`BeamsPipeline` is an ``aligned`` subscriber of the engine (the two wall
 cameras share a trigger, so their frames share counters and form one
-:class:`~devices.engine.AlignedSet`).  Per set it finds the laser spots in each
+:class:`~devices.aligner.AlignedSet`).  Per set it finds the laser spots in each
 camera's image, keeping each spot's id (1–4) by continuity from the rig's
 ``spot_start``, then maps the batch of spot pixels through each wall's calibration
 and ``plane_to_world`` into the world and solves the attitude from the two beam

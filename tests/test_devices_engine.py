@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 from helpers import wait_for
 
+from devices.aligner import Aligner
 from devices.base import Device, Frame
-from devices.engine import Aligner, Engine, Ring
+from devices.engine import Engine, Ring
 from devices.linecam_board import LineBoard
 from devices.rigconfig import Rig, load_rig
 from devices.scene import SimpleScene
