@@ -16,30 +16,29 @@ removed; then a new pty behind the same link).
 
 from __future__ import annotations
 
-import collections
 import os
 import select
-import threading
 import time
-import tty
-from collections import Counter
-from pathlib import Path
 
 import numpy as np
 
 from devices import tilt_protocol as T
+from devices.pty_twin import PtyTwin
 from devices.scene import SimpleScene
 
 DEG = np.pi / 180.0
 
 
-class FakeInclinometer:
+class FakeInclinometer(PtyTwin):
+    thread_name = "fake-tilt"
+
     def __init__(self, protocol: str = "bin68", address: int = 0, scene=None, *,
                  bcd_bytes: int = 3, temperature: bool = True, noise_deg: float = 0.002,
                  stream_hz: float = 0.0, link_dir: str | os.PathLike | None = None,
                  seed: int = 0):
         if protocol not in ("bin68", "ascii"):
             raise ValueError("protocol: 'bin68' or 'ascii'")
+        super().__init__(link_dir, f"ttyTILT{address}")
         self.protocol = protocol
         self.address = address
         self.scene = scene if scene is not None else SimpleScene()
@@ -47,83 +46,17 @@ class FakeInclinometer:
         self.temperature = temperature
         self.noise = noise_deg
         self.stream_hz = stream_hz
-        self.link = None if link_dir is None else Path(link_dir) / f"ttyTILT{address}"
         self.rng = np.random.default_rng(seed + 77)
         self.zero_deg = np.zeros(2)
-        self.stats: Counter[str] = Counter()
-        self._faults: collections.deque = collections.deque()
-        self._lock = threading.Lock()
-        self._master = self._slave = None
         self._silent_until = 0.0
         self._down_until = 0.0
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        self.slave_name = ""
-
-    @property
-    def path(self) -> str:
-        return str(self.link) if self.link is not None else self.slave_name
-
-    def start(self) -> "FakeInclinometer":
-        self._plug()
-        self._thread = threading.Thread(target=self._serve, name="fake-tilt", daemon=True)
-        self._thread.start()
-        return self
-
-    def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(2.0)
-        self._unplug_now()
-
-    def __enter__(self) -> "FakeInclinometer":
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
-
-    def inject(self, kind: str, n: float = 1) -> None:
-        if kind not in ("silent", "garbage", "checksum", "unplug"):
-            raise ValueError(f"unknown fault {kind!r}")
-        with self._lock:
-            self._faults.append((kind, n))
 
     def angles_deg(self, t: float) -> np.ndarray:
         """What the sensor reads at time ``t`` (s since the epoch), in degrees."""
         a = self.scene.tilt(np.asarray(t)) / DEG
         return a + self.rng.normal(0.0, self.noise, 2) - self.zero_deg
 
-    # ------------------------------------------------------------------ pty
-    def _plug(self) -> None:
-        master, slave = os.openpty()
-        tty.setraw(slave)          # no echo, no line editing: bytes pass unchanged
-        self._master, self._slave = master, slave
-        self.slave_name = os.ttyname(slave)
-        if self.link is not None:
-            tmp = self.link.with_suffix(".tmp")
-            if tmp.is_symlink() or tmp.exists():
-                tmp.unlink()
-            os.symlink(self.slave_name, tmp)
-            os.replace(tmp, self.link)
-
-    def _unplug_now(self) -> None:
-        if self.link is not None and self.link.is_symlink():
-            self.link.unlink()
-        for fd in (self._master, self._slave):
-            if fd is not None:
-                try:
-                    os.close(fd)
-                except OSError:
-                    pass
-        self._master = self._slave = None
-
     # ------------------------------------------------------------------ serving
-    def _take_faults(self) -> list:
-        with self._lock:
-            f = list(self._faults)
-            self._faults.clear()
-        return f
-
     def _serve(self) -> None:
         binp = T.BinParser()
         buf = bytearray()

@@ -22,72 +22,35 @@ with the truth exactly.
 
 from __future__ import annotations
 
-import collections
 import os
 import select
-import threading
 import time
-import tty
-from collections import Counter
-from pathlib import Path
 
 import numpy as np
 
 from devices import turntable_protocol as P
+from devices.pty_twin import PtyTwin
 
 DEG = np.pi / 180.0
 
 
-class FakeTurntable:
+class FakeTurntable(PtyTwin):
+    thread_name = "fake-turntable"
+
     def __init__(self, sweep=None, *, noise_arcsec: float = 0.0, clock_offset_s: float = 0.0,
                  link_dir: str | os.PathLike | None = None, epoch: float | None = None,
                  seed: int = 0, name: str = "ttyTURN0"):
         if sweep is None:
             from devices.scene_beams import Sweep
             sweep = Sweep()
+        super().__init__(link_dir, name)
         self.sweep = sweep
         self.noise = noise_arcsec
         self.clock_offset_s = clock_offset_s
         self.epoch = time.time() if epoch is None else epoch
-        self.link = None if link_dir is None else Path(link_dir) / name
         self.rng = np.random.default_rng(seed + 91)
-        self.stats: Counter[str] = Counter()
-        self._faults: collections.deque = collections.deque()
-        self._lock = threading.Lock()
-        self._master = self._slave = None
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        self.slave_name = ""
         self.counter = 0
         self.rate = 0
-
-    @property
-    def path(self) -> str:
-        return str(self.link) if self.link is not None else self.slave_name
-
-    def start(self) -> "FakeTurntable":
-        self._plug()
-        self._thread = threading.Thread(target=self._serve, name="fake-turntable", daemon=True)
-        self._thread.start()
-        return self
-
-    def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(2.0)
-        self._unplug_now()
-
-    def __enter__(self) -> "FakeTurntable":
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
-
-    def inject(self, kind: str, n: float = 1) -> None:
-        if kind not in ("silent", "garbage", "checksum", "unplug"):
-            raise ValueError(f"unknown fault {kind!r}")
-        with self._lock:
-            self._faults.append((kind, n))
 
     def angles_deg(self, t: float) -> np.ndarray:
         """The controller's read-out at host time ``t`` (deg): sweep + read-out noise."""
@@ -95,30 +58,6 @@ class FakeTurntable:
         if self.noise > 0:
             a = a + self.rng.normal(0.0, self.noise / 3600.0, 3)
         return a
-
-    # ------------------------------------------------------------------ pty
-    def _plug(self) -> None:
-        master, slave = os.openpty()
-        tty.setraw(slave)
-        self._master, self._slave = master, slave
-        self.slave_name = os.ttyname(slave)
-        if self.link is not None:
-            tmp = self.link.with_suffix(".tmp")
-            if tmp.is_symlink() or tmp.exists():
-                tmp.unlink()
-            os.symlink(self.slave_name, tmp)
-            os.replace(tmp, self.link)
-
-    def _unplug_now(self) -> None:
-        if self.link is not None and self.link.is_symlink():
-            self.link.unlink()
-        for fd in (self._master, self._slave):
-            if fd is not None:
-                try:
-                    os.close(fd)
-                except OSError:
-                    pass
-        self._master = self._slave = None
 
     # ------------------------------------------------------------------ serving
     def _reply(self, t: float) -> bytes:
@@ -152,10 +91,7 @@ class FakeTurntable:
         self._k_next = 0
         while not self._stop.is_set():
             now = time.time()
-            with self._lock:
-                faults = list(self._faults)
-                self._faults.clear()
-            for kind, n in faults:
+            for kind, n in self._take_faults():
                 if kind == "silent":
                     silent_until = now + n
                 elif kind == "garbage":

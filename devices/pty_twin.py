@@ -1,0 +1,101 @@
+"""What the twins on a pseudo-terminal share (the inclinometer, the turntable controller).
+
+The driver opens the slave side of ``os.openpty`` like any serial port; with ``link_dir``
+the port's path is a symbolic link there (as ``/dev/serial/by-id`` links are), so the port
+can vanish (``unplug``: pty closed, link removed) and come back under the same name.
+A subclass implements ``_serve`` (its protocol, on the server thread) and takes the
+injected faults with :meth:`PtyTwin._take_faults`.
+"""
+
+from __future__ import annotations
+
+import collections
+import os
+import threading
+import tty
+from collections import Counter
+from pathlib import Path
+from typing import Self
+
+#: the faults every pty twin can be told to show (:meth:`PtyTwin.inject`)
+FAULTS = ("silent", "garbage", "checksum", "unplug")
+
+
+class PtyTwin:
+    """A simulated serial instrument served on a pty by one thread (``start``/``stop``,
+    or ``with``); ``stats`` counts what it sent and spoiled, for exact test comparisons."""
+
+    thread_name = "fake-pty"
+
+    def __init__(self, link_dir: str | os.PathLike | None, link_name: str):
+        self.link = None if link_dir is None else Path(link_dir) / link_name
+        self.stats: Counter[str] = Counter()
+        self._faults: collections.deque = collections.deque()
+        self._lock = threading.Lock()
+        self._master = self._slave = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.slave_name = ""
+
+    @property
+    def path(self) -> str:
+        """The port the driver opens: the link when there is one, else the pty's slave."""
+        return str(self.link) if self.link is not None else self.slave_name
+
+    def start(self) -> Self:
+        self._plug()
+        self._thread = threading.Thread(target=self._serve, name=self.thread_name, daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(2.0)
+        self._unplug_now()
+
+    def __enter__(self) -> Self:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def inject(self, kind: str, n: float = 1) -> None:
+        """Queue a fault (one of :data:`FAULTS`) for the server thread."""
+        if kind not in FAULTS:
+            raise ValueError(f"unknown fault {kind!r}")
+        with self._lock:
+            self._faults.append((kind, n))
+
+    def _take_faults(self) -> list:
+        with self._lock:
+            f = list(self._faults)
+            self._faults.clear()
+        return f
+
+    def _serve(self) -> None:
+        raise NotImplementedError
+
+    # ------------------------------------------------------------------ the pty
+    def _plug(self) -> None:
+        master, slave = os.openpty()
+        tty.setraw(slave)          # no echo, no line editing: bytes pass unchanged
+        self._master, self._slave = master, slave
+        self.slave_name = os.ttyname(slave)
+        if self.link is not None:
+            tmp = self.link.with_suffix(".tmp")
+            if tmp.is_symlink() or tmp.exists():
+                tmp.unlink()
+            os.symlink(self.slave_name, tmp)
+            os.replace(tmp, self.link)
+
+    def _unplug_now(self) -> None:
+        if self.link is not None and self.link.is_symlink():
+            self.link.unlink()
+        for fd in (self._master, self._slave):
+            if fd is not None:
+                try:
+                    os.close(fd)
+                except OSError:
+                    pass
+        self._master = self._slave = None
