@@ -1,0 +1,151 @@
+"""The fixed image of a reception wall, learned from the frames while the spots move.
+
+The wall and its camera do not move, so everything in a frame except the laser
+spots — texture, uneven light, the feature marks, the plumb line — is the same in
+every frame up to noise (and a global level change, e.g. lamp flicker or a new
+exposure).  :class:`StaticWall` averages each pixel over the frames in which no spot
+is near it and offers, per window, the **flat-field corrected spot signal**
+
+    z = (I − s·B) / F,      F = B / smooth(B)
+
+with ``B`` the learned wall, ``smooth(B)`` its lighting (a wide blur) and ``F`` the
+wall's relative reflectance (texture and marks), ``s`` the window's level relative to
+the learned wall (least squares over the window's border).  A laser spot is reflected
+by the same texture as the lamps' light, ``I = s·B + F·G``, so ``z`` is the spot's
+irradiance ``G`` alone: the texture and the marks are gone, not only the smooth light.
+
+Learning: the first ``n_learn`` frames are accumulated whole except squares of
+±``radius`` around the spots; the pixels a spot covered in most of them (the boxes
+around them) are accumulated in later frames, pixel by pixel, whenever no spot is
+near, until they too have ``n_learn`` samples.  A window is corrected only when
+every pixel of it has at least ``n_min`` samples; otherwise the caller fits the raw
+window.  Cost: one full-frame addition per frame while learning, then only the
+boxes.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+
+class StaticWall:
+    """Learned wall image of one camera (frames of shape ``shape`` = (H, W))."""
+
+    def __init__(self, shape, n_learn: int = 16, n_min: int = 6, smooth_px: float = 12.0):
+        H, W = shape
+        self.shape = (H, W)
+        self.sum = np.zeros((H, W), np.float32)
+        self.count = np.zeros((H, W), np.uint16)
+        self.n_learn, self.n_min, self.smooth_px = n_learn, n_min, smooth_px
+        self.frames = 0
+        self.boxes: list[tuple[int, int, int, int]] = []     # (v0, v1, u0, u1) still learning
+        self._B = self._F = self._ok = self._light = None
+        self._dirty = True
+
+    # ------------------------------------------------------------------ learning
+    def learn(self, img, spots_uv, radius: float) -> None:
+        """Add frame ``img`` except ±``radius`` px around ``spots_uv`` (k, 2) (a NaN row,
+        a spot whose position is unknown, keeps the frame out)."""
+        uv = np.asarray(spots_uv, float).reshape(-1, 2)
+        if np.any(~np.isfinite(uv)):
+            return
+        H, W = self.shape
+        r = int(np.ceil(radius))
+        if self.frames < self.n_learn:
+            self.sum += img
+            self.count += 1
+            for u, v in uv:
+                u0, u1 = max(int(u) - r, 0), min(int(u) + r + 1, W)
+                v0, v1 = max(int(v) - r, 0), min(int(v) + r + 1, H)
+                if u0 < u1 and v0 < v1:
+                    self.sum[v0:v1, u0:u1] -= img[v0:v1, u0:u1]
+                    self.count[v0:v1, u0:u1] -= 1
+            self.frames += 1
+            self._dirty = True
+            if self.frames == self.n_learn:
+                self._find_boxes()
+            return
+        keep = []
+        for box in self.boxes:
+            v0, v1, u0, u1 = box
+            vv = np.arange(v0, v1)[:, None]
+            uu = np.arange(u0, u1)[None, :]
+            clear = np.ones((v1 - v0, u1 - u0), bool)
+            for u, v in uv:
+                clear &= (np.abs(uu - u) > r) | (np.abs(vv - v) > r)
+            cnt = self.count[v0:v1, u0:u1]
+            add = clear & (cnt < self.n_learn)
+            if add.any():
+                self.sum[v0:v1, u0:u1][add] += img[v0:v1, u0:u1][add]
+                cnt[add] += 1
+                self._refresh(box)
+            if cnt.min() < self.n_learn:
+                keep.append(box)
+        self.boxes = keep
+
+    def _find_boxes(self) -> None:
+        """Bounding boxes of the pixels with fewer than ``n_learn`` samples."""
+        low = (self.count < self.n_learn).astype(np.uint8)
+        n, _, st, _ = cv2.connectedComponentsWithStats(low, connectivity=8)
+        self.boxes = [(int(y), int(y + h), int(x), int(x + w)) for x, y, w, h, _ in st[1:n]]
+
+    # ------------------------------------------------------------------ use
+    def _update(self) -> None:
+        if not self._dirty:
+            return
+        ok = self.count >= self.n_min
+        B = np.where(ok, self.sum / np.maximum(self.count, 1), 0).astype(np.float32)
+        # lighting: normalised convolution of the valid pixels (holes do not darken it),
+        # on an 8× reduced image (the light is smooth)
+        H, W = self.shape
+        small = (max(W // 8, 1), max(H // 8, 1))
+        sig = self.smooth_px / 8
+        num = cv2.GaussianBlur(cv2.resize(B, small, interpolation=cv2.INTER_AREA), (0, 0), sig)
+        den = cv2.GaussianBlur(cv2.resize(ok.astype(np.float32), small,
+                                          interpolation=cv2.INTER_AREA), (0, 0), sig)
+        self._light = np.maximum(cv2.resize(num / np.maximum(den, 1e-3), (W, H),
+                                            interpolation=cv2.INTER_LINEAR), 1e-6)
+        self._B = B
+        self._F = np.where(ok, B / self._light, 1).astype(np.float32)
+        self._ok = ok
+        self._dirty = False
+
+    def _refresh(self, box) -> None:
+        """Update the model inside ``box`` only (the light is smooth: kept)."""
+        if self._dirty or self._B is None:
+            return
+        v0, v1, u0, u1 = box
+        cnt = self.count[v0:v1, u0:u1]
+        ok = cnt >= self.n_min
+        B = np.where(ok, self.sum[v0:v1, u0:u1] / np.maximum(cnt, 1), 0)
+        self._B[v0:v1, u0:u1] = B
+        self._F[v0:v1, u0:u1] = np.where(ok, B / self._light[v0:v1, u0:u1], 1)
+        self._ok[v0:v1, u0:u1] = ok
+
+    @property
+    def ready(self) -> bool:
+        return self.frames >= self.n_min
+
+    def correct(self, z, u0: int, v0: int):
+        """Flat-field corrected window for window ``z`` (h, w) whose top-left pixel is
+        ``(u0, v0)`` (may reach outside the image: those pixels are ignored), or None
+        when the wall is not known under the whole in-image window."""
+        if not self.ready:
+            return None
+        self._update()
+        H, W = self.shape
+        h, w = z.shape
+        a0, a1, b0, b1 = max(u0, 0), min(u0 + w, W), max(v0, 0), min(v0 + h, H)
+        if a0 >= a1 or b0 >= b1 or not self._ok[b0:b1, a0:a1].all():
+            return None
+        B = np.zeros_like(z)
+        F = np.ones_like(z)
+        B[b0 - v0:b1 - v0, a0 - u0:a1 - u0] = self._B[b0:b1, a0:a1]
+        F[b0 - v0:b1 - v0, a0 - u0:a1 - u0] = self._F[b0:b1, a0:a1]
+        ring = np.zeros(z.shape, bool)
+        ring[:2], ring[-2:], ring[:, :2], ring[:, -2:] = True, True, True, True
+        ring[:b0 - v0], ring[b1 - v0:], ring[:, :a0 - u0], ring[:, a1 - u0:] = (False,) * 4
+        bb = B[ring]
+        s = float(bb @ z[ring] / (bb @ bb)) if bb.size and bb @ bb > 0 else 1.0
+        return (z - s * B) / F
