@@ -61,7 +61,7 @@ def _beams_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--exact", action="store_true", help="no noise at all (exact data)")
     p.add_argument("--dropout", type=at.float_range(0.0, 1.0, hi_open=True), default=0.0,
                    help="probability that a spot is not extracted in a frame (default 0)")
-    p.add_argument("--images", type=int, default=0, metavar="N",
+    p.add_argument("--images", type=at.nonnegative_int, default=0, metavar="N",
                    help="also render the wall cameras' first N frames (wall{1,2}_images.h5, "
                         "~1.3 MB per frame and camera, for detect spots; default 0)")
 

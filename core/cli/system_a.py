@@ -201,7 +201,7 @@ def _add_detect_spots(p: argparse.ArgumentParser) -> None:
                         "attribute 'camera' (a camera of the rig)")
     p.add_argument("-o", "--output", required=True, metavar="SPOTS.csv",
                    help="t,spot,u,v (+ amplitude, sigma_major, sigma_minor, angle, saturated)")
-    p.add_argument("--saturation", type=float, metavar="LEVEL",
+    p.add_argument("--saturation", type=at.positive_float, metavar="LEVEL",
                    help="grey level at which the camera saturates (default: a plateau at a "
                         "window's maximum is taken as saturated)")
 
