@@ -3,19 +3,22 @@
 :class:`BeamsPipeline` is an ``aligned`` subscriber of the engine (the two wall
 cameras share a trigger, so their frames share counters and form one
 :class:`~devices.aligner.AlignedSet`).  Per set it finds the laser spots in each
-camera's image, keeping each spot's id (1–4) by continuity from the rig's
-``spot_start``, then maps the batch of spot pixels through each wall's calibration
-and ``plane_to_world`` into the world and solves the attitude from the two beam
-lines — the ``measure beams`` chain of the core,
+camera's image with the tracker of ``posemeter detect spots``
+(:class:`core.system_a.spots.SpotTracker`, one per camera: a window around the
+predicted position, a full-frame search only after a loss, the wall learned as the
+frames come, the feature marks never taken for spots), keeping each spot's id (1–4)
+by continuity from the rig's ``spot_start``, then maps the batch of spot pixels
+through each wall's calibration and ``plane_to_world`` into the world and solves the
+attitude from the two beam lines — the ``measure beams`` chain of the core,
 :func:`core.system_a.chain.measure_attitude`, vectorised over the batch.
 Results go to ``on_result`` as columns: ``t`` (s, the trigger time), ``frame``
 (counter), ``u``, ``v`` ``(n, 4)`` px (NaN: spot not found), ``pitch``, ``yaw``,
 ``roll`` (rad, world → body; NaN when unsolvable), ``valid``.
 
 ``stats``: ``sets``, ``incomplete`` (a camera's frame missing), ``spot_lost`` (a
-spot not found in a frame), ``overwritten`` (the frame's shared-memory slot was
-reused before the detector was done: the pipeline fell ``slots`` frames behind),
-``not_solved``.
+spot not found in a frame), ``full_search`` (camera frames that needed one),
+``overwritten`` (the frame's shared-memory slot was reused before the detector was
+done: the pipeline fell ``slots`` frames behind), ``not_solved``.
 """
 
 from __future__ import annotations
@@ -25,65 +28,12 @@ from typing import Callable, Mapping
 
 import numpy as np
 
-from core.system_a.chain import measure_attitude, rig_from_dict
+from core.system_a.chain import measure_attitude, rig_from_dict, spots_to_world
+from core.system_a.spots import SpotTracker
 
-
-class WindowTracker:
-    """Spots of one camera followed frame by frame: an intensity-weighted centroid in a
-    window around the position predicted from the last two (background: the window's
-    median; pixels above ``frac`` of the peak count).  A spot not found (peak below
-    ``min_peak`` DN) keeps its last position and is searched again there in a window
-    that doubles every frame, up to a third of the distance to the camera's other spot
-    (so the ids cannot swap).
-
-    Stands in until ``core.system_a.spots`` provides the tracker of ``detect spots``.
-    """
-
-    def __init__(self, start: Mapping[int, tuple[float, float]], half: int = 16,
-                 min_peak: float = 40.0, frac: float = 0.3):
-        self.ids = tuple(sorted(start))
-        self.pos = {k: np.asarray(start[k], float) for k in self.ids}
-        self.vel = {k: np.zeros(2) for k in self.ids}
-        self.half, self.min_peak, self.frac = half, min_peak, frac
-        self.misses = {k: 0 for k in self.ids}
-        # a lost spot is searched in a window doubling per frame, never reaching its neighbour
-        pts = np.array([self.pos[k] for k in self.ids])
-        sep = min((np.linalg.norm(a - b) for i, a in enumerate(pts) for b in pts[i + 1:]),
-                  default=1e9)
-        self.half_max = int(max(half, min(512, sep / 3)))
-
-    def update(self, img: np.ndarray) -> dict[int, np.ndarray | None]:
-        H, W = img.shape
-        out: dict[int, np.ndarray | None] = {}
-        for k in self.ids:
-            h = int(min(self.half * 2 ** self.misses[k], self.half_max))
-            pu, pv = self.pos[k] + self.vel[k]
-            x0, y0 = max(0, int(pu) - h), max(0, int(pv) - h)
-            x1, y1 = min(W, int(pu) + h + 1), min(H, int(pv) + h + 1)
-            win = img[y0:y1, x0:x1].astype(np.float32)
-            peak = float(win.max() - np.median(win)) if win.size >= 9 else 0.0
-            if peak < self.min_peak:
-                out[k] = None
-                self.misses[k] += 1
-                self.vel[k] = np.zeros(2)
-                continue
-            if self.misses[k]:             # found again in a wide window: centre on its peak
-                iy, ix = np.unravel_index(int(np.argmax(win)), win.shape)
-                x0, y0 = max(0, x0 + ix - self.half), max(0, y0 + iy - self.half)
-                x1, y1 = min(W, x0 + 2 * self.half + 1), min(H, y0 + 2 * self.half + 1)
-                win = img[y0:y1, x0:x1].astype(np.float32)
-                self.misses[k] = 0
-            win -= np.median(win)
-            peak = float(win.max())
-            w = win - self.frac * peak
-            np.maximum(w, 0, out=w)
-            s = float(w.sum())
-            uv = np.array([x0 + float(w.sum(axis=0) @ np.arange(w.shape[1])) / s,
-                           y0 + float(w.sum(axis=1) @ np.arange(w.shape[0])) / s])
-            self.vel[k] = uv - self.pos[k]
-            self.pos[k] = uv
-            out[k] = uv
-        return out
+#: beam-line angle error (rad) above which a set's spot ids are checked (the measured
+#: angle matches the body beams' to ~1e-4 rad; a wall's two spots exchanged: degrees)
+ID_CHECK_RAD = 0.01
 
 
 class BeamsPipeline:
@@ -97,8 +47,14 @@ class BeamsPipeline:
         self.cameras: dict[str, list[int]] = {}
         for k in range(1, 5):
             self.cameras.setdefault(rig["spots"][str(k)], []).append(k)
-        self.trackers = {cam: WindowTracker({k: start[str(k)] for k in ids})
+        self.trackers = {cam: SpotTracker({k: start[str(k)] for k in ids})
                          for cam, ids in self.cameras.items()}
+        self._last: dict[str, int] = {}          # counter of each camera's last measured frame
+        self._searched: list[tuple[int, str]] = []    # (set, camera) found by a full search
+        self._last_R: np.ndarray | None = None          # the last attitude solved
+        b = np.asarray(self.chain_rig.body_beams, float)
+        b = b / np.linalg.norm(b, axis=1, keepdims=True)
+        self._beam_angle = float(np.arccos(np.clip(b[0] @ b[1], -1, 1)))
         self.stats: Counter[str] = Counter()
 
     def detect(self, sets: list) -> tuple[np.ndarray, np.ndarray]:
@@ -110,13 +66,21 @@ class BeamsPipeline:
                 f = s.frames.get(cam)
                 if f is None:
                     continue
-                found = tracker.update(f.data)
                 ring = f.meta.get("ring")
                 if ring is not None and not ring.valid(f.counter):
-                    self.stats["overwritten"] += 1
+                    self.stats["overwritten"] += 1      # too late: the slot holds a newer frame
                     continue
-                for k, uv in found.items():
-                    if uv is None:
+                last = self._last.get(cam)
+                det = tracker.update(f.data, 1 if last is None else f.counter - last)
+                if ring is not None and not ring.valid(f.counter):
+                    self.stats["overwritten"] += 1      # reused while it was being measured
+                    continue
+                self._last[cam] = f.counter
+                self.stats["full_search"] += det.full_search
+                if det.full_search and len(det.ids) == 2 and det.found.all():
+                    self._searched.append((i, cam))
+                for k, uv in zip(det.ids, det.uv):
+                    if not np.all(np.isfinite(uv)):
                         self.stats["spot_lost"] += 1
                     else:
                         u[i, k - 1], v[i, k - 1] = uv
@@ -127,8 +91,12 @@ class BeamsPipeline:
             return None
         self.stats["sets"] += len(sets)
         self.stats["incomplete"] += sum(not s.complete for s in sets)
+        self._searched = []
         u, v = self.detect(sets)
+        self._check_ids(u, v, self._searched)
         m = measure_attitude(self.chain_rig, np.stack([u, v], axis=-1), self.method)
+        if m.valid.any():
+            self._last_R = m.R[np.flatnonzero(m.valid)[-1]]
         ang = m.attitude.euler
         self.stats["not_solved"] += m.n_left_out
         self.stats["solved"] += int(m.valid.sum())
@@ -136,6 +104,64 @@ class BeamsPipeline:
                 "frame": np.array([s.counter for s in sets], np.int64),
                 "u": u, "v": v, "pitch": ang[:, 0], "yaw": ang[:, 1], "roll": ang[:, 2],
                 "valid": m.valid.astype(np.uint8)}
+
+    def _angle_error(self, u, v) -> np.ndarray:
+        """|angle between the two measured beam lines − the body beams' angle| (rad) per
+        row; NaN where a spot is missing.  The beams are rigid on the body, so a right
+        assignment of spots to ids gives ~0 and an exchanged pair on one wall does not."""
+        P = spots_to_world(self.chain_rig, np.stack([u, v], axis=-1))
+        l1, l2 = P[:, 2] - P[:, 0], P[:, 3] - P[:, 1]
+        with np.errstate(invalid="ignore"):
+            c = np.einsum("ij,ij->i", l1, l2) / (np.linalg.norm(l1, axis=1) *
+                                                 np.linalg.norm(l2, axis=1))
+        return np.abs(np.arccos(np.clip(c, -1, 1)) - self._beam_angle)
+
+    def _check_ids(self, u, v, searched) -> None:
+        """Keep the spots' ids consistent with the rigid beams.  Where a camera found its
+        spots again by a full-frame search (ids from the nearest last positions) or the
+        two measured beam lines are not at the body beams' angle (more than
+        ``ID_CHECK_RAD``), try the exchanged pair on each wall; if an exchange fits
+        clearly better, apply it from that set on and in the tracker (counted as
+        ``ids_exchanged``).  Exchanging either wall's pair restores the lines' angle (the
+        other gives beam lines 1 and 2 exchanged): the attitude nearest the last one
+        decides, else the wall that was searched; otherwise nothing is changed."""
+        err = self._angle_error(u, v)
+        rows = sorted({i for i, _ in searched} |
+                      set(np.flatnonzero(np.nan_to_num(err) > ID_CHECK_RAD).tolist()))
+        pairs = [(cam, [k - 1 for k in ids]) for cam, ids in self.cameras.items()
+                 if len(ids) == 2]
+        for i in rows:
+            combos = [()] + [(j,) for j in range(len(pairs))] + \
+                ([tuple(range(len(pairs)))] if len(pairs) == 2 else [])
+            cu = np.repeat(u[i:i + 1], len(combos), 0)
+            cv = np.repeat(v[i:i + 1], len(combos), 0)
+            for c, combo in enumerate(combos):
+                for j in combo:
+                    a, b = pairs[j][1]
+                    cu[c, [a, b]], cv[c, [a, b]] = cu[c, [b, a]], cv[c, [b, a]]
+            e = self._angle_error(cu, cv)
+            fits = [c for c in range(1, len(combos)) if e[c] < ID_CHECK_RAD and
+                    e[c] < 0.5 * np.nan_to_num(e[0], nan=np.inf)]
+            if len(fits) > 1:
+                # exchanging the pair on either wall gives the same two lines, once with
+                # beam lines 1 and 2 exchanged (an attitude turned by ~180°): the one
+                # nearest the last attitude is right; without one, the wall searched
+                if self._last_R is not None:
+                    R = measure_attitude(self.chain_rig, np.stack([cu, cv], -1)[fits],
+                                         self.method).R
+                    d = np.einsum("nij,ij->n", R, self._last_R)      # trace(R R_lastᵀ)
+                    fits = [fits[int(np.nanargmax(d))]] if np.isfinite(d).any() else []
+                else:
+                    cams = {c for j, c in searched if j == i}
+                    fits = [c for c in fits if {pairs[j][0] for j in combos[c]} <= cams]
+            if len(fits) != 1:
+                continue
+            best = fits[0]
+            for j in combos[best]:
+                cam, (a, b) = pairs[j]
+                u[i:, [a, b]], v[i:, [a, b]] = u[i:, [b, a]], v[i:, [b, a]]
+                self.trackers[cam].exchange(*self.cameras[cam])
+                self.stats["ids_exchanged"] += 1
 
     def __call__(self, sets: list) -> None:
         r = self.process(sets)

@@ -70,13 +70,39 @@ class BeamsScene:
     def attitude(self, t) -> np.ndarray:
         return self.sweep.attitude(t)
 
-    def spots_uv(self, name: str, t) -> np.ndarray:
+    def _plane(self, name: str, R) -> np.ndarray:
+        """The two spots of wall ``name`` on its plane, ``(..., 2, 2)`` mm, for attitudes R."""
         from core.system_a.sim import spots_on_walls
         w = self.walls[name]
-        P = spots_on_walls(self.attitude(t), self.body, self.config.wall_distance / 2)
+        P = spots_on_walls(R, self.body, self.config.wall_distance / 2)
         k = [i - 1 for i in self.spot_ids[name]]
-        p = (P[..., k, :] - w.t_pw) @ w.R_pw          # world → plane: R_pwᵀ (x − t)
-        return w.camera.project(p[..., :2])
+        return ((P[..., k, :] - w.t_pw) @ w.R_pw)[..., :2]   # world → plane: R_pwᵀ (x − t)
+
+    def spots_uv(self, name: str, t) -> np.ndarray:
+        return self.walls[name].camera.project(self._plane(name, self.attitude(t)))
+
+    def spots(self, name: str, t: float, beam_sigma_mm=(10.0, 6.5)):
+        """The two spots of wall ``name`` at host time ``t`` as the renderer draws them
+        (:func:`core.system_a.render.beam_spots`): ``uv`` (2, 2) px, image covariance
+        ``cov`` (2, 2, 2) px² (the elliptical beam cross-section projected obliquely onto
+        the wall and through the true camera), and the relative peak (2,) — the beam's
+        power is fixed, so the peak scales with 1 / the spot's area, 1 at the start attitude."""
+        area0 = self._area0.get(name) if hasattr(self, "_area0") else None
+        if area0 is None:
+            self._area0 = getattr(self, "_area0", {})
+            _, c0 = self._spots(name, self.sweep.t0, beam_sigma_mm)
+            area0 = self._area0[name] = np.sqrt(np.linalg.det(c0))
+        uv, cov = self._spots(name, t, beam_sigma_mm)
+        return uv, cov, area0 / np.sqrt(np.linalg.det(cov))
+
+    def _spots(self, name: str, t: float, beam_sigma_mm):
+        from core.system_a.render import spot_covariance
+        w = self.walls[name]
+        R = self.attitude(float(t))
+        xy = self._plane(name, R)                                       # (2 spots, 2)
+        cov = spot_covariance(w.camera, w.R_pw, xy, np.stack([R.T, R.T]), self.body,
+                              beam_sigma_mm)
+        return w.camera.project(xy), cov
 
     def feature_uv(self, name: str) -> np.ndarray:
         """The nine feature marks' true pixels on that wall's camera."""

@@ -7,10 +7,14 @@ camera sees it (:class:`devices.scene_beams.BeamsScene`: texture, uneven light,
 the nine feature marks, the two laser spots moving with the attitude sweep) at
 the camera's real size and rate.
 
-Rendering is cheap: the static wall (:func:`wall_image`) is rendered once, with
-``bank`` pre-computed noisy versions of it; frame ``k`` is bank image ``k %
-bank`` copied into slot ``k`` of a shared-memory ring (:class:`devices.shmring.ShmRing`)
-with the two spots added as small Gaussian patches.  ``Frame.data`` is a view of
+Rendering is cheap and is the core's (:func:`wall_renderer`,
+:class:`core.system_a.render.WallRenderer`, as ``posemeter simulate beams --images``
+renders): the static wall is rendered once, with ``bank`` pre-computed noisy versions
+of it; frame ``k`` is bank image ``k % bank`` copied into slot ``k`` of a shared-memory
+ring (:class:`devices.shmring.ShmRing`) with the two spots drawn as small elliptical
+Gaussian patches (:meth:`devices.scene_beams.BeamsScene.spots`: the beam's elliptical
+cross-section projected obliquely onto the wall, turning with the attitude, reflected
+by the wall's texture, with shot noise; beam line 1's spot saturates).  ``Frame.data`` is a view of
 that slot: no copy from here to the pipeline (``meta["ring"]`` is the ring, whose
 ``valid(counter)`` says whether the slot still holds the frame).
 
@@ -32,7 +36,6 @@ import threading
 import time
 from typing import Any, Mapping
 
-import cv2
 import numpy as np
 
 from devices.areacam import _Paced
@@ -44,43 +47,18 @@ from devices.shmring import ShmRing
 REF_EXPOSURE_US, REF_GAIN = 500.0, 1.0
 
 
-def wall_image(scene, name: str, seed: int = 0) -> np.ndarray:
-    """The static wall as camera ``name`` sees it, float32 (H, W) in DN at the reference
-    exposure: a fine texture, light falling off from one side, the nine feature marks
-    (small, dim discs).  Uses the core renderer when it is available."""
-    try:   # h12a's renderer (core/system_a/render.py), when present
-        from core.system_a import render as _render
-        fn = getattr(_render, "wall_background", None)
-        if fn is not None:
-            return np.asarray(fn(scene.walls[name].camera, scene.walls[name], seed=seed),
-                              np.float32)
-    except ImportError:
-        pass
-    W, H = scene.config.image_size
-    rng = np.random.default_rng(seed + 17)
-    tex = cv2.GaussianBlur(rng.normal(0.0, 1.0, (H, W)).astype(np.float32), (0, 0), 1.5)
-    tex *= 6.0 / max(float(tex.std()), 1e-6)
-    yy, xx = np.mgrid[0:H, 0:W].astype(np.float32)
-    light = 40.0 + 25.0 * (xx / W) + 10.0 * np.exp(-((xx - 0.3 * W) ** 2 + (yy - 0.4 * H) ** 2)
-                                                    / (2 * (0.4 * W) ** 2))
-    marks = np.zeros((H, W), np.float32)
-    for u, v in scene.feature_uv(name):
-        cv2.circle(marks, (int(round(u * 4)), int(round(v * 4))), 6, 1.0, -1, cv2.LINE_AA, 2)
-    return light + tex + 30.0 * marks
+def wall_renderer(scene, name: str, seed: int = 0, scale: float = 1.0, noise_dn: float = 2.0,
+                  bank: int = 8):
+    """The core renderer (:class:`core.system_a.render.WallRenderer`) of camera ``name``'s
+    wall: its true camera and marks (the nine features, the plumb-line and string dots),
+    8-bit, the light scaled by ``scale`` (exposure × gain), read noise ``noise_dn`` DN,
+    ``bank`` noisy copies.  The wall's texture depends on ``seed`` only."""
+    from core.system_a.render import WallLook, WallRenderer, wall_marks
 
-
-def _gauss_patch(img: np.ndarray, u: float, v: float, sigma: float, amp: float) -> None:
-    """Add a Gaussian spot (peak ``amp`` DN) centred at (u, v) to uint8 ``img`` in place."""
-    H, W = img.shape
-    r = int(np.ceil(4 * sigma))
-    u0, v0 = int(round(u)), int(round(v))
-    x0, x1, y0, y1 = max(0, u0 - r), min(W, u0 + r + 1), max(0, v0 - r), min(H, v0 + r + 1)
-    if x0 >= x1 or y0 >= y1:
-        return
-    gx = np.exp(-0.5 * ((np.arange(x0, x1) - u) / sigma) ** 2)
-    gy = np.exp(-0.5 * ((np.arange(y0, y1) - v) / sigma) ** 2)
-    patch = img[y0:y1, x0:x1]
-    patch[...] = np.clip(patch + amp * np.outer(gy, gx) + 0.5, 0, 255)   # saturates at 255
+    w = scene.walls[name]
+    look = WallLook(bits=8, wall_level=WallLook.wall_level * scale,
+                    read_noise=max(noise_dn, 0.0) / 255.0, n_noise=bank)
+    return WallRenderer(w.camera, wall_marks(w), look, seed=seed + 101 * (name != "wall1"))
 
 
 class Trigger:
@@ -108,10 +86,12 @@ class SimWallCamera(_Paced):
         Param("fps", "Hz", 100.0, float, 0.1, 2000),
         Param("exposure", "us", REF_EXPOSURE_US, float, 1, 1e6),
         Param("gain", "x", REF_GAIN, float, 0.1, 64),
-        Param("noise", "DN", 2.0, float, 0, 50, doc="read-out noise, 1 sigma"),
-        Param("spot_sigma_px", "px", 2.5, float, 0.5, 10),
-        Param("spot_peak", "DN", 170.0, float, 1, 2000, doc="spot peak above the wall at the "
-              "reference exposure; above 255 - wall the core saturates"),
+        Param("noise", "DN", 1.0, float, 0, 50, doc="read-out noise, 1 sigma (shot noise "
+              "comes on top)"),
+        Param("spot_peak", "DN", 357.0, float, 1, 5000, doc="beam line 1's spot peak above "
+              "the wall at the reference exposure and start attitude; above 255 - wall its "
+              "core saturates"),
+        Param("spot2_peak", "DN", 178.0, float, 1, 5000, doc="beam line 2's spot peak"),
         Param("bank", "frames", 8, int, 1, 64, doc="pre-computed noise frames"),
         Param("slots", "frames", 64, int, 4, 1024, doc="shared-memory ring size"),
         Param("buffers", "frames", 10, int, 1, 64, doc="capture buffers: lateness tolerated"),
@@ -127,10 +107,10 @@ class SimWallCamera(_Paced):
             scene = BeamsScene(t0=epoch)
         self.scene = scene
         self.epoch = time.time() if epoch is None else epoch
-        self.wall = wall_image(scene, name, self.params["seed"])
         self.ring: ShmRing | None = None
-        self._bank: np.ndarray | None = None
+        self.renderer = None
         self._build_bank()                    # here, so that open() is quick
+        self.wall = self.renderer.wall        # the noise-free wall (float32 DN)
         self._faults: collections.deque = collections.deque()
         self._last = None
         self._next: int | None = None
@@ -149,16 +129,9 @@ class SimWallCamera(_Paced):
         return (self.params["exposure"] / REF_EXPOSURE_US) * (self.params["gain"] / REF_GAIN)
 
     def _build_bank(self) -> None:
-        rng = np.random.default_rng(self.params["seed"] + 5)
-        base = self.wall * self._scale()
-        n = self.params["bank"]
-        bank = np.empty((n,) + self.wall.shape, np.uint8)
-        for i in range(n):
-            noisy = base + rng.normal(0.0, self.params["noise"] * self.params["gain"],
-                                      base.shape).astype(np.float32)
-            np.clip(noisy, 0, 255, out=noisy)
-            bank[i] = noisy
-        self._bank = bank
+        p = self.params
+        self.renderer = wall_renderer(self.scene, self.name, p["seed"], self._scale(),
+                                      p["noise"] * p["gain"], p["bank"])
 
     def _open(self) -> None:
         if self.ring is None:
@@ -183,10 +156,10 @@ class SimWallCamera(_Paced):
     def render(self, counter: int, t: float) -> np.ndarray:
         """Frame ``counter`` (exposed at ``t``) into its ring slot; returns the view."""
         img = self.ring.slot(counter)
-        np.copyto(img, self._bank[counter % len(self._bank)])
-        amp = self.params["spot_peak"] * self._scale()
-        for u, v in self.scene.spots_uv(self.name, t):
-            _gauss_patch(img, float(u), float(v), self.params["spot_sigma_px"], amp)
+        uv, cov, rel = self.scene.spots(self.name, t)
+        peak = rel * np.array([self.params["spot_peak"], self.params["spot2_peak"]]) \
+            * (self._scale() / 255.0)
+        self.renderer.render(counter, uv, cov, peak, out=img)
         self.ring.commit(counter)
         return img
 

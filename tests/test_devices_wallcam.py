@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 
-from devices.pipeline_beams import WindowTracker
+from core.system_a.spots import SpotTracker
 from devices.scene_beams import BeamsScene
 from devices.shmring import ShmRing
 from devices.wallcam import SimWallCamera, Trigger
@@ -55,27 +55,44 @@ def test_two_cameras_on_one_trigger_share_counters_and_times_without_copies():
 def test_spots_rendered_where_the_scene_puts_them_and_scaled_by_exposure():
     epoch = time.time()
     scene = BeamsScene(0, t0=epoch)
-    cam = SimWallCamera("wall1", scene=scene, epoch=epoch, noise=0.0)
+    cam = SimWallCamera("wall1", scene=scene, epoch=epoch)
     cam.open()
     try:
-        errs = []
-        for k in range(40):                           # positions all over the sweep
-            t = epoch + 0.37 * k
-            truth = scene.spots_uv("wall1", t)
-            img = cam.render(k, t)
-            found = WindowTracker({1: truth[0] + 3.0, 2: truth[1] - 3.0}).update(img)
-            errs += [found[1] - truth[0], found[2] - truth[1]]
-        e = np.array(errs)
-        # unbiased; the scatter is the wall's texture under the spot (~0.1 px)
-        assert np.all(np.abs(e.mean(axis=0)) < 0.03) and np.all(np.sqrt((e ** 2).mean(0)) < 0.15)
+        # the detect-spots tracker over 3 s of the sweep at 50 fps: once it has learned
+        # the wall it finds the drawn centres to a few hundredths of a pixel
+        tr = SpotTracker({1: scene.spots_uv("wall1", epoch)[0] + 3.0,
+                          2: scene.spots_uv("wall1", epoch)[1] - 3.0})
+        errs, sat = [], []
+        for k in range(150):
+            t = epoch + k / 50
+            det = tr.update(cam.render(k, t))
+            sat.append(det.saturated)
+            if k >= 60:
+                errs.append(det.uv - scene.spots_uv("wall1", t))
+        e = np.array(errs).reshape(-1, 2)
+        assert np.all(np.isfinite(e))
+        assert np.all(np.abs(e.mean(axis=0)) < 0.02) and np.all(np.sqrt((e ** 2).mean(0)) < 0.06)
+        sat = np.array(sat)
+        # beam line 1 saturates; beam line 2 only where the lamp's light is brightest
+        assert np.all(sat[:, 0] >= 3) and np.mean(sat[:, 1] == 0) > 0.8
+        # elliptical and oblique: the spots' image covariances are not round
+        _, cov, rel = scene.spots("wall1", epoch + 1.0)
+        ev = np.linalg.eigvalsh(cov)
+        assert np.all(np.sqrt(ev[:, 1] / ev[:, 0]) > 1.2) and np.all(np.abs(rel - 1) < 0.5)
+    finally:
+        cam.release()
+    # the light scales with exposure (wall and spots; beam line 2 does not saturate)
+    cam = SimWallCamera("wall1", scene=scene, epoch=epoch, noise=0.0, spot_peak=150.0)
+    cam.open()
+    try:
         t = epoch + 0.37
-        truth = scene.spots_uv("wall1", t)
-        img = cam.render(7, t).copy()
-        peak = [int(img[int(round(v)), int(round(u))]) for u, v in truth]
+        (u1, v1), (u2, v2) = np.round(scene.spots_uv("wall1", t)).astype(int)
+        img = cam.render(7, t).astype(float)
         cam.configure(exposure=250.0)                 # half the light
-        img2 = cam.render(8, t)
-        peak2 = [int(img2[int(round(v)), int(round(u))]) for u, v in truth]
-        assert all(abs(p2 - p / 2) < 3 for p, p2 in zip(peak, peak2))
+        img2 = cam.render(7, t).astype(float)
+        for u, v in ((u1, v1), (u2, v2), (600, 500)):
+            a, b = img[v - 1:v + 2, u - 1:u + 2].mean(), img2[v - 1:v + 2, u - 1:u + 2].mean()
+            assert abs(b - a / 2) < 2.0, (u, v, a, b)
     finally:
         cam.release()
 
@@ -106,7 +123,7 @@ def test_tracker_finds_a_spot_again_after_a_gap_without_swapping_ids():
     try:
         t = epoch + 2.0
         truth = scene.spots_uv("wall1", t)
-        tr = WindowTracker({1: truth[0], 2: truth[1]})
+        tr = SpotTracker({1: truth[0], 2: truth[1]})
         tr.update(cam.render(0, t))
         # 0.4 s lost (40 frames at 100 fps): the spots moved far beyond the 16 px window
         t2 = t + 0.4
@@ -118,6 +135,64 @@ def test_tracker_finds_a_spot_again_after_a_gap_without_swapping_ids():
         truth_last = scene.spots_uv("wall1", t2 + 5 / 100)
     finally:
         cam.release()
+    assert tr.full_searches >= 1            # the gap needed a full-frame search
     for k in (1, 2):
-        assert found[k] is not None
-        assert np.hypot(*(found[k] - truth_last[k - 1])) < 0.5
+        assert np.hypot(*(found.uv[k - 1] - truth_last[k - 1])) < 0.5
+
+
+def _pipeline_run(gaps=(), exchange_at=None, check=True):
+    """BeamsPipeline on frame pairs of the simulated rig's twins, one set per call, with
+    frames left out (``gaps``: counters not given, as to a pipeline that fell behind) and
+    optionally wall 2's tracker given the wrong ids at frame ``exchange_at``.  Returns
+    the pipeline and the attitude errors against the truth (arcmin, max over the axes)."""
+    from core.geometry.rotation import matrix_to_euler
+    from core.io.fileio import read_json
+    from devices.aligner import AlignedSet
+    from devices.base import Frame
+    from devices.pipeline_beams import BeamsPipeline
+    from devices.rigconfig import SYSTEM_A_RIG, load_rig
+
+    cfg = load_rig(SYSTEM_A_RIG)
+    pl = BeamsPipeline(cfg.raw["beams"], {k: read_json(p) for k, p in cfg.calibrations.items()})
+    if not check:
+        pl._check_ids = lambda *a: None
+    epoch = time.time()
+    scene = BeamsScene(0, t0=epoch, hold_s=1.0)
+    cams = {n: SimWallCamera(n, scene=scene, epoch=epoch, slots=4) for n in ("wall1", "wall2")}
+    errs = []
+    try:
+        for c in cams.values():
+            c.open()
+        for k in range(400):
+            if k in gaps:
+                continue
+            if k == exchange_at:
+                pl.trackers["wall2"].exchange(3, 4)
+            t = epoch + k / 50
+            fr = {n: Frame(n, k, t, t, "image", c.render(k, t), {}) for n, c in cams.items()}
+            r = pl.process([AlignedSet(k, t, fr)])
+            if r["valid"][0]:
+                e = np.array([r["pitch"][0], r["yaw"][0], r["roll"][0]]) - \
+                    matrix_to_euler(scene.attitude(t))
+                errs.append(np.degrees(np.abs(e)).max() * 60)
+    finally:
+        for c in cams.values():
+            c.release()
+    return pl, np.array(errs)
+
+
+def test_spots_found_again_after_a_long_gap_and_ids_kept_by_the_beam_geometry():
+    """4.5 s without frames (a starved pipeline): the spots are far from where they were,
+    so they are searched in the whole frame (not extrapolated over the gap), and every
+    pair given is solved.  A wall whose two spots got each other's ids is caught by the
+    beam lines' angle (rigid on the body) and put right."""
+    gaps = set(range(110, 335))
+    pl, e = _pipeline_run(gaps)
+    assert len(e) == 400 - len(gaps)                   # every pair given was solved
+    assert e.max() < 1.0, e.max()                      # arcmin, against the truth
+    assert pl.stats["full_search"] >= 2 and pl.stats["ids_exchanged"] == 0
+    pl, e = _pipeline_run(exchange_at=150)
+    assert len(e) == 400 and e.max() < 1.0, e.max()
+    assert pl.stats["ids_exchanged"] == 1
+    _, e_plain = _pipeline_run(exchange_at=150, check=False)
+    assert e_plain[150:].min() > 60                    # unchecked, every later one is wrong

@@ -176,3 +176,29 @@ def test_isolated_elliptical_spot_on_small_image():
     assert np.sqrt(np.mean(np.square(errs))) < 0.03
     assert abs(d.sigma[0, 0] - 3.5) < 0.1 and abs(d.sigma[0, 1] - 2.0) < 0.1
     assert abs(d.angle[0] - 0.6) < 0.05
+
+
+def test_skipped_frames_predicted_with_step_no_full_search(sim):
+    """A live consumer that falls behind measures every 8th frame and says so (``step``):
+    the constant-velocity prediction spans the gap, so no full-frame search is needed;
+    told nothing, the tracker predicts one frame ahead and has to search the frame."""
+    w = sim.walls[0]
+    r = WallRenderer(w.camera, wall_marks(w), WallLook(), seed=0)
+    tr = beam_spots(sim, 0, samples=np.arange(0, 600, 3))      # up to ~10 px per frame
+    speed = np.hypot(*np.diff(tr.uv, axis=0).T)
+    assert speed.max() > 6
+
+    def run(tell):
+        T = SpotTracker({s: tr.uv[0, j] + (5, -4) for j, s in enumerate(tr.spots)})
+        uv = []
+        for i in list(range(10)) + list(range(10, len(tr.uv), 8)):
+            step = 8 if (tell and i > 10) else 1
+            uv.append((i, T.update(r.render(i, tr.uv[i], tr.cov[i], tr.peak[i]), step).uv))
+        return T, uv
+
+    T, uv = run(True)
+    assert T.full_searches == 0
+    for i, u in uv:
+        assert np.all(np.hypot(*(u - tr.uv[i]).T) < 0.5)
+    T_blind, _ = run(False)
+    assert T_blind.full_searches > 0

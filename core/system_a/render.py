@@ -269,15 +269,16 @@ def beam_spots(sim, wall_index: int, beam_sigma_mm=(10.0, 6.5), peak=(1.4, 0.7),
 def spot_covariance(camera, R_pw, xy, Cwm, beam_body, beam_sigma_mm=(10.0, 6.5)) -> np.ndarray:
     """Image covariance (N, 2, 2) px² of a laser spot at wall-plane points ``xy`` (N, 2)
     mm for body → world rotations ``Cwm`` (N, 3, 3) and the beam's body direction
-    ``beam_body`` (3,) (see :func:`beam_spots`).  ``camera.project``: plane mm → px;
-    ``R_pw``: plane → world rotation of the wall (its third column is the normal)."""
+    ``beam_body`` (3,) — or one per point, (N, 3) — (see :func:`beam_spots`).
+    ``camera.project``: plane mm → px; ``R_pw``: plane → world rotation of the wall (its
+    third column is the normal)."""
     xy = np.asarray(xy, float)
     b = np.asarray(beam_body, float)
-    b = b / np.linalg.norm(b)
+    b = b / np.linalg.norm(b, axis=-1, keepdims=True)
     p_body = np.cross(b, [0.0, 0.0, 1.0])
-    p_body /= np.linalg.norm(p_body)
-    d = Cwm @ b
-    p = Cwm @ p_body
+    p_body /= np.linalg.norm(p_body, axis=-1, keepdims=True)
+    d = (Cwm @ b[..., None])[..., 0]
+    p = (Cwm @ p_body[..., None])[..., 0]
     q = np.cross(d, p)
     S3 = beam_sigma_mm[0] ** 2 * p[:, :, None] * p[:, None, :] + \
         beam_sigma_mm[1] ** 2 * q[:, :, None] * q[:, None, :]
@@ -286,8 +287,10 @@ def spot_covariance(camera, R_pw, xy, Cwm, beam_body, beam_sigma_mm=(10.0, 6.5))
     Sw = P @ S3 @ np.swapaxes(P, 1, 2)
     Sp = (R_pw.T @ Sw @ R_pw)[:, :2, :2]                          # plane mm²
     eps = 0.5
-    J = np.stack([(camera.project(xy + [eps, 0]) - camera.project(xy - [eps, 0])) / (2 * eps),
-                  (camera.project(xy + [0, eps]) - camera.project(xy - [0, eps])) / (2 * eps)],
+    n = len(xy)
+    q4 = camera.project(np.concatenate([xy + [eps, 0], xy - [eps, 0],       # one call
+                                        xy + [0, eps], xy - [0, eps]]))
+    J = np.stack([(q4[:n] - q4[n:2 * n]) / (2 * eps), (q4[2 * n:3 * n] - q4[3 * n:]) / (2 * eps)],
                  axis=-1)                                            # (N, 2, 2) px/mm
     return J @ Sp @ np.swapaxes(J, 1, 2)
 

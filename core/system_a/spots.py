@@ -63,6 +63,8 @@ class SpotParams:
                                      # (default: a plateau of ≥ 3 pixels at the window max)
     static_wall: bool = True         # learn the fixed wall and flat-field the windows
     max_candidates: int = 40         # strongest maxima fitted in a full-frame search
+    max_step: int = 8                # frames skipped beyond which the prediction is not
+                                     # trusted (the spots are searched in the whole frame)
 
 
 @dataclass(frozen=True)
@@ -92,6 +94,7 @@ class SpotDetections:
 class _State:
     uv: np.ndarray                       # last found position
     prev: np.ndarray | None = None       # the one before (for the velocity)
+    gap: int = 1                         # frames from ``prev`` to ``uv``
     shape: np.ndarray = field(default_factory=lambda: np.array([2.5, 2.5, 0.0]))
     amplitude: float = np.nan
     lost: bool = True                    # not found in the last frame (or never)
@@ -147,8 +150,16 @@ class SpotTracker:
         self.corrected = 0                   # spot fits made on flat-fielded windows
 
     # ------------------------------------------------------------------ per frame
-    def update(self, img) -> SpotDetections:
+    def update(self, img, step: int = 1) -> SpotDetections:
+        """Spots of the next frame; ``step``: frames since the previous one given (a live
+        consumer that had to skip frames says how many passed: the prediction and its
+        window grow with it; beyond ``max_step`` the spots are searched in the whole
+        frame and take the candidates nearest their last positions)."""
         img = np.asarray(img)
+        step = max(int(step), 1)
+        if step > self.params.max_step:             # too long a gap to extrapolate over
+            for st in self.states:
+                st.lost, st.prev = True, None
         if img.ndim != 2:
             raise ValueError(f"a frame must be 2-D (H, W), got shape {img.shape}")
         if self.noise is None:
@@ -166,8 +177,8 @@ class SpotTracker:
         coarse = {}
         for s in todo:
             st = self.states[s]
-            h = P.search_px if st.started else P.start_search_px
-            c = self._search_window(img, self._predict(st), h)
+            h = min(P.search_px * step, P.start_search_px) if st.started else P.start_search_px
+            c = self._search_window(img, self._predict(st, step), h)
             if c is not None:
                 coarse[s] = c
         if coarse:
@@ -184,6 +195,7 @@ class SpotTracker:
             if found[s]:
                 uv = res[s, :2]
                 st.prev = st.uv if (st.started and not st.lost) else None
+                st.gap = step
                 st.uv = uv.copy()
                 st.shape = np.array(shape_of(res[s:s + 1])).ravel()
                 a = res[s, 2]
@@ -202,10 +214,16 @@ class SpotTracker:
         return SpotDetections(self.ids, out_uv, np.where(found, res[:, 2], np.nan), sig,
                               np.where(found, ang, np.nan), nsat, np.where(found, rms, np.nan), full)
 
+    def exchange(self, a, b) -> None:
+        """Exchange the identities of spots ``a`` and ``b`` (a caller that knows better,
+        e.g. from the geometry of both walls, after a re-acquisition)."""
+        i, j = self.ids.index(a), self.ids.index(b)
+        self.states[i], self.states[j] = self.states[j], self.states[i]
+
     @staticmethod
-    def _predict(st: _State) -> np.ndarray:
+    def _predict(st: _State, step: int = 1) -> np.ndarray:
         if st.prev is not None and not st.lost:
-            return 2 * st.uv - st.prev
+            return st.uv + (st.uv - st.prev) * (step / st.gap)
         return st.uv
 
     def _search_window(self, img, centre, h: int, again: bool = True):
