@@ -64,7 +64,9 @@ def test_survey_page_reports_read_and_skipped(qtbot, tmp_path):
     qtbot.addWidget(page)
     assert page.load(str(f))
     assert page.table.rowCount() == 3
-    assert "3 points read" in page.summary.text() and "3 block(s)" in page.summary.text()
+    text = page.summary.text()
+    assert "read 3 points" in text and "3 with coordinates" in text
+    assert "skipped 3 blocks with neither coordinates nor a distance" in text
     out = tmp_path / "pts.csv"
     page.save(str(out))
     back = read_points(str(out))
@@ -73,3 +75,51 @@ def test_survey_page_reports_read_and_skipped(qtbot, tmp_path):
     bad.write_text("110001+0000000000000101 21.324+0000000012345678\n")
     assert not page.load(str(bad))
     assert "not read" in page.summary.text() and page.table.rowCount() == 0
+
+
+def test_survey_page_offers_the_duplicates_choice_and_says_what_was_dropped(qtbot, tmp_path):
+    """Issue 10: ids restarting at a new station are refused with the way out named;
+    "first"/"last" keep that occurrence and the summary says what was dropped."""
+    from tests.test_far_gsi_field import restarting_export
+    text, xyz = restarting_export(n1=5, n2=3)              # ids 1..5, then 1..3 again
+    f = tmp_path / "field.gsi"
+    f.write_bytes(text.encode())
+    page = SurveyPage()
+    qtbot.addWidget(page)
+    assert [page.dup.itemText(i) for i in range(page.dup.count())] == ["error", "first", "last"]
+    assert not page.load(str(f))
+    assert "duplicate point id" in page.summary.text() and "--duplicates first" in page.summary.text()
+    assert "<i>first</i> or <i>last</i> under" in page.summary.text()
+    assert page.table.rowCount() == 0 and not page.b_save.isEnabled()
+    page.dup.setCurrentText("last")                        # the choice re-reads the file
+    assert page.points is not None and page.table.rowCount() == 5
+    assert "dropped 3 repeated occurrences of 1, 2, 3" in page.summary.text()
+    got = {page.table.item(r, 0).text(): float(page.table.item(r, 1).text()) for r in range(5)}
+    assert got["1"] == xyz[5, 0] and got["4"] == xyz[3, 0]           # last: the second station
+    assert page.load(str(f), duplicates="first") and page.dup.currentText() == "first"
+    got = {page.table.item(r, 0).text(): float(page.table.item(r, 1).text()) for r in range(5)}
+    assert got["1"] == xyz[0, 0]
+    out = tmp_path / "pts.csv"
+    page.save(str(out))
+    assert len(read_points_csv_ids(out)) == 5
+
+
+def test_survey_page_says_which_points_were_reduced_from_polar_observations(qtbot, tmp_path):
+    from tests.test_far_gsi_field import a16, pid16, w16
+    # station at the origin, hi = 1.5 m: Hz 100 gon, V 100 gon, SD 10 m, ht 0 -> (10 m, 0, 1.5 m)
+    blk = " ".join([pid16("P1"), a16("21", "2", "10000000"), a16("22", "2", "10000000"),
+                    w16("31", "0", 10000), w16("87", "0", 0), w16("88", "0", 1500)])
+    f = tmp_path / "polar.gsi"
+    f.write_text("*" + blk + "\n")
+    page = SurveyPage()
+    qtbot.addWidget(page)
+    assert page.load(str(f))
+    assert page.table.item(0, 4).text() == "polar"
+    assert "1 reduced from polar observations" in page.summary.text()
+    np.testing.assert_allclose([float(page.table.item(0, c).text()) for c in (1, 2, 3)],
+                               [10000.0, 0.0, 1500.0], atol=0.01)
+
+
+def read_points_csv_ids(path):
+    from core.far.survey import read_points
+    return list(read_points(str(path)).ids)
