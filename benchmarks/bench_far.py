@@ -181,10 +181,11 @@ def saturated_table(n=3000, seed=21) -> str:
                          f"{n / t:,.0f} |")
     lines += ["", "A clipped top is read from the signal (a run of equal samples at the "
               "frame's maximum), so integer and float copies of the same frames agree. "
-              "Before, saturation was read from the data type: the same frames as float32 "
-              "were fitted through their clipped tops (0.39 px RMS, up to 1.8 px apart from "
-              "uint16), and uint16 frames were located by the plateau centroid (0.077 px "
-              "RMS at 2–6× over full scale, 1 e⁻/count)."]
+              "Before (`core/far/peaks.py` of 366382f^ on these frames), saturation was "
+              "read from the data type: the same frames as float32 were fitted through their "
+              "clipped tops (0.16 px RMS at 1.2–2×, 1.41 px at 2–6×; up to 2.7 px apart from "
+              "uint16), and uint16 frames were located by the plateau centroid (0.016/0.010 "
+              "px at 1.2–2×, 0.079/0.078 px at 2–6×)."]
     return "\n".join(lines)
 
 
