@@ -22,6 +22,7 @@ def run() -> str:
     from scipy.spatial.transform import Rotation
 
     from core.system_a import beams
+    from core.system_a.chain import WallCamera
     from core.system_a.planecal import Features, calibrate_plane, fit_opencv, flexible_target
     from core.system_a.sim import simulate_beams
 
@@ -72,9 +73,8 @@ def run() -> str:
     uv = np.c_[rng.uniform(0, 1279, n), rng.uniform(0, 1023, n)]
     R, t = w.R_pw, w.t_pw
 
-    def ours(mapping):
-        xy = mapping.image_to_plane(uv)
-        return xy[:, :1] * R[:, 0] + xy[:, 1:] * R[:, 1] + t
+    def ours(mapping):       # the chain's image → world step
+        return WallCamera(w.name, mapping, R, t).to_world(uv)
     t_rad = _best(lambda: ours(cal.mappings["tsai"]))
     t_brown = _best(lambda: ours(cal.mappings["opencv"]))
     mcv = cal.mappings["opencv"]

@@ -14,29 +14,25 @@ import sys
 
 import numpy as np
 
-from core.geometry.rotation import euler_to_matrix
+from core.geometry.attitude import Attitude
 from core.stats import attitude_report
-from core.system_a import beams
-from core.system_a.planecal import Features, calibrate_plane, plane_to_world
-from core.system_a.sim import simulate_beams
+from core.system_a.chain import calibrate_wall, measure_attitude, rig_from_dict
+from core.system_a.planecal import Features
+from core.system_a.sim import rig_record, simulate_beams
 
 
 def one(seed: int):
     sim = simulate_beams(seed)
-    maps, chk, methods = [], [], []
+    records, chk, methods = {}, [], []
     for w in sim.walls:
         f = Features(w.feature_ids, w.feature_uv, w.feature_xy,
                      tuple(tuple(s.split(";")) for s in w.feature_lines))
-        cal = calibrate_plane(f, sim.config.image_size, check=(w.check_uv, w.check_xy))
-        maps.append(cal.mapping)
+        cal = calibrate_wall(f, sim.config.image_size, check=(w.check_uv, w.check_xy))
+        records[w.name] = cal.record
         chk.append(cal.record["methods"][cal.record["mapping"]]["check"]["max_mm"])
         methods.append({k: v["check"]["max_mm"] for k, v in cal.record["methods"].items()})
-    P = np.empty_like(sim.spots_world)
-    for k in range(4):
-        w, m = sim.walls[k // 2], maps[k // 2]
-        xy = m.image_to_plane(sim.spots_uv[:, k])
-        P[:, k] = plane_to_world(xy, w.R_pw, w.t_pw)
-    rep = attitude_report(beams.attitude(P, sim.beams_body), euler_to_matrix(sim.table_angles))
+    m = measure_attitude(rig_from_dict(rig_record(sim), records), sim.spots_uv)
+    rep = attitude_report(m.R[m.valid], Attitude(sim.table_angles[m.valid]).as_matrix())
     return chk, methods, rep["aligned"]
 
 
