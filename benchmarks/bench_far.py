@@ -1,7 +1,9 @@
 """Far-segment benchmarks and accuracy comparisons (``python benchmarks/run.py far``).
 
 Speed: ``locate`` of 10⁶ points, peak location of 10⁵ lines of 2048 px, one
-109-point calibration of four cameras, each against the obvious alternative.
+109-point calibration of four cameras, each against the obvious alternative; the far
+chain (:func:`core.far.chain.locate_lines`: raw lines of four cameras → located LED)
+as the session pipeline, replay and the live pipeline run it.
 Accuracy: sub-pixel estimators on simulated signals of known centre; the four
 calibration refinements over many simulated rigs (Table 1 / check points).
 
@@ -17,6 +19,7 @@ import time
 import numpy as np
 from scipy.optimize import curve_fit, least_squares
 
+from core.far.chain import locate_lines
 from core.far.linecal import REFINEMENTS, calibrate_rig
 from core.far.linecam import locate
 from core.far.peaks import ESTIMATORS, find_peaks, simulate_lines
@@ -129,6 +132,29 @@ def bench_peaks(n=100_000) -> str:
     return "\n".join(lines)
 
 
+def bench_chain(cycles=1000) -> str:
+    """The far chain on the simulated strobed track: frames/s and the error against truth."""
+    sim = simulate_far(5, FarConfig(track_cycles=cycles))
+    F = len(sim.track_frame)
+    lines = {n: (np.arange(F), sim.signals[c]) for c, n in enumerate(sim.rig.names)}
+    t, c = _best2(lambda: locate_lines(sim.rig, lines, F), 3)
+    _, loc = locate_lines(sim.rig, lines, F)
+    lit = np.isfinite(sim.track_true[:, 0])
+    e = loc.points[lit] - sim.track_true[lit]
+    rel = np.linalg.norm(e, axis=1) / np.linalg.norm(sim.track_true[lit], axis=1)
+    return "\n".join([
+        f"### Far chain: {F:,} frames of four 2048-px line cameras → located LED (one core)",
+        "",
+        "`core.far.chain.locate_lines` (`find_peaks` `fit` per camera, then `locate` `ml`) on "
+        f"the simulated strobed track (34 m → 6 m, true rig): {t:.3f} s, {F / t:,.0f} frames/s; "
+        f"{int(loc.ok.sum())} of {F} frames located ({int(lit.sum())} lit), "
+        f"RMS error X/Y/Z {' / '.join(f'{x:.2f}' for x in np.sqrt(np.mean(e ** 2, 0)))} mm, "
+        f"max {100 * rel.max():.3f} % of the range.",
+        "",
+        f"Aim ≥ 10 000 frames/s (the boards' 10 kHz): {_verdict(F / t, F / c, 1e4, 'frames')}.",
+    ])
+
+
 def bench_calibration() -> str:
     sim = simulate_far(0)
     lines = ["### One calibration: 4 cameras × 109 points (one core)", "",
@@ -208,7 +234,7 @@ def accuracy() -> str:
 
 def run() -> str:
     return "\n\n".join(["## Far segment (System B)", bench_locate(), bench_peaks(),
-                        bench_calibration(), accuracy()])
+                        bench_chain(), bench_calibration(), accuracy()])
 
 
 if __name__ == "__main__":

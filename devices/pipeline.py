@@ -4,7 +4,8 @@
 frame counter = one exposure = one lit outer LED), finds the sub-pixel peak of
 every raw line with :func:`core.far.peaks.find_peaks` (or takes the board's own
 strongest peak in peak mode), and locates the LED in 3-D with
-:func:`core.far.linecam.locate` on the calibrated line-camera rig.  Results go to
+:func:`core.far.linecam.locate` on the calibrated line-camera rig: the far chain,
+:func:`core.far.chain.locate_lines`, as the session pipeline and replay run it.  Results go to
 ``on_result`` as column arrays: ``t`` (s, device time), ``frame`` (counter),
 ``led`` (strobe phase, -1 unknown), ``X, Y, Z`` (mm, the rig's world frame),
 ``n_cams``, ``status`` (``core.far.linecam`` codes; rows that could not be solved
@@ -20,8 +21,8 @@ from typing import Callable
 
 import numpy as np
 
-from core.far.linecam import OK, LineRig, locate
-from core.far.peaks import find_peaks
+from core.far.chain import locate_lines
+from core.far.linecam import OK, LineRig
 from core.geometry.attitude import Attitude, Pose
 
 
@@ -35,25 +36,19 @@ class FarPipeline:
         self.min_snr = min_snr
         self.stats: Counter[str] = Counter()
 
-    def _u_column(self, frames: list) -> np.ndarray:
-        """Peak position per frame (NaN where none) for one camera."""
-        u = np.full(len(frames), np.nan)
-        lines = [i for i, f in enumerate(frames) if f is not None and f.kind == "line"]
-        if lines:
-            pk = find_peaks(np.stack([frames[i].data for i in lines]), self.estimator,
-                            self.min_snr)
-            u[np.asarray(lines)[pk.frame]] = pk.u
-        for i, f in enumerate(frames):
-            if f is not None and f.kind == "peaks" and len(f.data):
-                u[i] = f.data[np.argmax(f.data[:, 1]), 0]
-        return u
-
     def process(self, sets: list) -> dict | None:
         if not sets:
             return None
-        U = np.column_stack([self._u_column([s.frames.get(n) for s in sets]) for n in self.names])
-        with np.errstate(invalid="ignore", divide="ignore"):
-            loc = locate(self.rig, U)
+        lines, peaks = {}, {}
+        for n in self.names:
+            frames = [s.frames.get(n) for s in sets]
+            rows = [i for i, f in enumerate(frames) if f is not None and f.kind == "line"]
+            lines[n] = (rows, np.stack([frames[i].data for i in rows]) if rows else None)
+            # boards in peak mode send their own peaks (u, amplitude): the strongest one
+            own = [i for i, f in enumerate(frames) if f is not None and f.kind == "peaks"
+                   and len(f.data)]
+            peaks[n] = (own, [frames[i].data[np.argmax(frames[i].data[:, 1]), 0] for i in own])
+        _, loc = locate_lines(self.rig, lines, len(sets), self.estimator, self.min_snr, peaks)
         led = np.full(len(sets), -1)
         for i, s in enumerate(sets):
             for f in s.frames.values():

@@ -372,10 +372,11 @@ def locate(rig: LineRig, U, method: str = "ml", iterations: int = 1,
     det = np.empty(N)
     rng_ = np.empty(N)
     behind = np.empty(N, bool)
-    for s in range(0, N, _BLOCK):
-        sl = slice(s, min(N, s + _BLOCK))
-        (P[sl], sigma[sl], resid[sl], det[sl], rng_[sl],
-         behind[sl]) = _locate_block(rig, U[sl], method, iterations)
+    with np.errstate(invalid="ignore", divide="ignore"):   # unseen and dark rows: NaN
+        for s in range(0, N, _BLOCK):
+            sl = slice(s, min(N, s + _BLOCK))
+            (P[sl], sigma[sl], resid[sl], det[sl], rng_[sl],
+             behind[sl]) = _locate_block(rig, U[sl], method, iterations)
     ncam = np.isfinite(U).sum(axis=1)
     status = np.full(N, OK, dtype=np.int8)
     with np.errstate(invalid="ignore"):

@@ -17,7 +17,8 @@ What is simulated (:func:`simulate_far` → :class:`FarSimulation`, plain arrays
 * 109 calibration points over 5–35 m inside every camera's field;
 * verification points: the paper's three of Table 2 plus random ones;
 * their observations ``u``: each one a raw line signal (pixel-integrated Gaussian
-  LED image, shot and read noise, 12 bit) located with :func:`core.far.peaks.find_peaks`;
+  LED image, shot and read noise, 12 bit) measured by the far chain's first step,
+  :func:`core.far.chain.peak_u` (:func:`core.far.peaks.find_peaks`);
 * a track: the target's four outer LEDs (440 mm ring) strobed one per frame in the
   phase pattern ``(0, 1, 2, 3, dark)`` while the target approaches from 34 m to
   6 m; LED 2 is occluded for a while; raw signals ``(frames, 2048)`` per camera.
@@ -34,8 +35,9 @@ from typing import Any
 
 import numpy as np
 
+from core.far.chain import peak_u
 from core.far.linecam import LineIntrinsics, LineRig
-from core.far.peaks import find_peaks, simulate_lines
+from core.far.peaks import simulate_lines
 from core.far.survey import format_gsi
 from core.geometry.rotation import rotvec_to_matrix
 from core.io.fileio import atomic_write, write_json, write_table
@@ -184,10 +186,7 @@ def observe(rng, rig: LineRig, P, cfg: FarConfig) -> np.ndarray:
     n = len(flat)
     lines = simulate_lines(flat, rng.uniform(*cfg.amplitude, n), rng.uniform(*cfg.led_width, n),
                            cfg.pixels, cfg.background, cfg.read_noise, rng=rng)
-    pk = find_peaks(lines)
-    u = np.full(n, np.nan)
-    u[pk.frame] = pk.u
-    return u.reshape(U_true.shape)
+    return peak_u(lines).reshape(U_true.shape)
 
 
 def led_positions(centre, ring_diameter: float) -> np.ndarray:

@@ -69,8 +69,7 @@ def far_led_series(rig: LineRig, line: LineFrames, sigma_px: float, n_leds: int 
     """Per outer LED ``(time, position, variance)`` (survey frame, mm, mm² per axis) from
     the lit line-camera frames of ``line``."""
     use = np.asarray(line.led) >= 0
-    with np.errstate(invalid="ignore"):
-        loc = locate(rig, np.asarray(line.u, float)[use])
+    loc = locate(rig, np.asarray(line.u, float)[use])
     var = np.diagonal(far_point_covariance(rig, loc.points, sigma_px), axis1=1, axis2=2)
     t, li = np.asarray(line.time, float)[use], np.asarray(line.led)[use]
     return [(t[li == k], loc.points[li == k], var[li == k]) for k in range(n_leds)]

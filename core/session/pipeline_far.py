@@ -12,8 +12,9 @@ Session content (``docs/session_format.md``, "kind far"):
 * ``residuals/calibration_points``, ``residuals/verification_points``: per point
   ``dX``, ``dY``, ``dZ`` (mm) reconstructed − surveyed (seed 001 Fig. 13, Tables 1–2).
 
-The pipeline is ``detect peaks`` + ``locate``: :func:`core.far.peaks.find_peaks` on each
-camera's raw lines, then :func:`core.far.linecam.locate` on the frames' pixel rows.
+The pipeline is the far chain, :func:`core.far.chain.locate_lines` (``detect peaks`` +
+``locate``): :func:`core.far.peaks.find_peaks` on each camera's raw lines, then
+:func:`core.far.linecam.locate` on the frames' pixel rows.
 """
 
 from __future__ import annotations
@@ -22,9 +23,10 @@ from typing import Mapping
 
 import numpy as np
 
+from core.far.chain import locate_lines
 from core.far.linecal import calibrate_rig
 from core.far.linecam import locate, rig_from_dict
-from core.far.peaks import DEFAULT_ESTIMATOR, find_peaks
+from core.far.peaks import DEFAULT_ESTIMATOR
 from core.io.errors import InputError
 from core.session.record import record_simulation
 from core.session.replay import register_pipeline
@@ -43,16 +45,10 @@ def far_pipeline(streams, calibrations, config):
     names = list(config.get("cameras", rig.names))
     first = streams[f"line_{names[0]}"]
     F = len(first["frame"])
-    U = np.full((F, len(rig)), np.nan)
-    for name in names:
-        g = streams.get(f"line_{name}")
-        if g is None:
-            continue
-        pk = find_peaks(g["signal"], config.get("peak_estimator", DEFAULT_ESTIMATOR))
-        U[pk.frame, rig.index(name)] = pk.u
-    with np.errstate(invalid="ignore"):
-        loc = locate(rig, U)
-    P = np.where(loc.ok[:, None], loc.points, np.nan)
+    lines = {n: (np.arange(F), streams[f"line_{n}"]["signal"]) for n in names
+             if f"line_{n}" in streams}
+    _, loc = locate_lines(rig, lines, F, config.get("peak_estimator", DEFAULT_ESTIMATOR))
+    P = loc.points                       # NaN where not located
     return {"position": {"t": np.asarray(first["t"], float), "X": P[:, 0], "Y": P[:, 1],
                          "Z": P[:, 2], "led": np.asarray(first["led"], np.int16),
                          "n_cams": np.asarray(loc.n_cams, np.int16)}}
@@ -62,9 +58,7 @@ register_pipeline(KIND, far_pipeline, units=UNITS)
 
 
 def _residuals(rig, U, surveyed) -> dict[str, np.ndarray]:
-    with np.errstate(invalid="ignore"):
-        loc = locate(rig, U)
-    d = np.where(loc.ok[:, None], loc.points - surveyed, np.nan)
+    d = locate(rig, U).points - surveyed   # NaN where not located
     return {"point": np.arange(len(d)), "dX": d[:, 0], "dY": d[:, 1], "dZ": d[:, 2]}
 
 
