@@ -1,11 +1,12 @@
 """The main job ``demo beams``: in memory through the System A chain, and its exit code
-follows its verdict (0 pass, EXIT_FAIL when the paper's figures are not met)."""
+follows its verdict (0 pass, EXIT_FAIL = 1 when the paper's figures are not met)."""
 
 from __future__ import annotations
 
 import json
 
 import numpy as np
+import pytest
 
 from core.cli.main import main
 from core.io.fileio import read_table
@@ -40,6 +41,23 @@ def test_demo_exits_non_zero_when_its_verdict_fails(tmp_path, capsys, monkeypatc
     assert code == demo.EXIT_FAIL != 0
     assert "FAIL:" in text and "PASS" not in text
     assert json.loads((tmp_path / "beams" / "summary.json").read_text())["pass"] is False
+
+
+def test_the_failed_verdict_exit_code_is_one_the_contract_allows(tmp_path, capsys, monkeypatch):
+    """INTERFACES.md: exit 0 success, 2 bad input, 1 anything else; the installed
+    script's process exit status (``app.cli.main_exit``) is 1 when the verdict fails."""
+    import sys
+
+    from app import cli
+
+    monkeypatch.setattr(demo, "LIMIT_SIGMA", 0.01)
+    monkeypatch.setattr(sys, "argv", ["posemeter", "demo", "beams", "-o",
+                                      str(tmp_path / "beams"), "--no-session"])
+    with pytest.raises(SystemExit) as exc:
+        cli.main_exit()
+    assert exc.value.code == 1
+    err = capsys.readouterr().err
+    assert "figures are not met" in err and "Traceback" not in err
 
 
 def test_demo_imports_no_cli():

@@ -35,6 +35,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 #: HDF5 entries that legitimately change between runs
 H5_VOLATILE = ("uuid", "start_time", "end_time", "stop_time", "file_time", "host", "pid",
+               "derived_from", "replay_seconds",
                "user", "python_version", "h5py_version", "hdf5_version", "numpy_version",
                "command", "source")
 #: text lines that legitimately change between runs
@@ -45,18 +46,21 @@ EXPECTED = [
     # segmented kinds recorded the short "simulate near" / "simulate segmented")
     ("seg_report.txt", r"^recorded by  .*: simulate segmented$",
      r"^recorded by  .*: posemeter simulate segmented -o \S+ --seed 3$"),
-    # issue 9: the demo computes in memory instead of reading back the 12-digit CSV files it
-    # wrote; Tsai's focal length (ill-conditioned, iterative) moves in the 7th digit
-    ("demo.stdout", r"^  Tsai: f = 1540.075 px, (.*)$", r"^  Tsai: f = 1540.074 px, (.*)$"),
 ]
-#: JSON keys not compared (set while comparing the in-memory demo's files: the count of
-#: optimiser evaluations follows the inputs' last digits)
+#: JSON keys not compared (set while comparing the in-memory demo's files: the counts of
+#: optimiser evaluations and iterations follow the inputs' last digits)
 SKIP_KEYS: tuple[str, ...] = ()
-#: files whose numbers change with the in-memory demo (inputs no longer rounded to the
-#: files' 12 significant digits): compared to this looser tolerance, reported as such
+#: files whose numbers change with the in-memory demo (issue 9: it computes in memory
+#: instead of reading back the CSV files it wrote, so its inputs are no longer rounded to
+#: the files' 12 significant digits; the ill-conditioned iterative fits — Tsai's focal
+#: length and k1, the ML homography — move in the 6th-7th digit): compared to this looser
+#: relative tolerance (text: every number in the line, the rest exactly), reported as such
 IN_MEMORY_DEMO = {"beams/attitude.csv": 1e-8, "beams/attitude_paper.csv": 1e-8,
                   "beams/summary.json": 1e-5, "beams/wall1_camera.json": 1e-5,
-                  "beams/wall2_camera.json": 1e-5, "beams/session.h5": 1e-5}
+                  "beams/wall2_camera.json": 1e-5, "beams/session.h5": 1e-5,
+                  "demo.stdout": 1e-5, "beams_report.txt": 1e-5}
+#: a number in a text line (compared by value in the in-memory demo's text files)
+NUMBER = re.compile(r"[-+]?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?")
 
 
 class Diff:
@@ -195,7 +199,19 @@ def _norm(text: str, paths) -> str:
     return text
 
 
-def compare_text(a: Path, b: Path, d: Diff, paths) -> None:
+def _text_numbers(la: list[str], lb: list[str], d: Diff, name: str) -> None:
+    """Lines equal but for their numbers, which are compared to ``d.tol``: equal lines
+    are replaced in ``la`` by their counterpart in ``lb``."""
+    for i, (x, y) in enumerate(zip(la, lb)):
+        if x != y and NUMBER.sub("#", x) == NUMBER.sub("#", y):
+            before = len(d.problems)
+            for p, q in zip(NUMBER.findall(x), NUMBER.findall(y)):
+                d.num(float(p), float(q), f"{name}:{i + 1}")
+            if len(d.problems) == before:
+                la[i] = y
+
+
+def compare_text(a: Path, b: Path, d: Diff, paths, numbers: bool = False) -> None:
     la = [_norm(x, paths) for x in a.read_text().splitlines() if not TEXT_VOLATILE.match(x)]
     lb = [_norm(x, paths) for x in b.read_text().splitlines() if not TEXT_VOLATILE.match(x)]
     for name, old, new in EXPECTED:
@@ -204,6 +220,8 @@ def compare_text(a: Path, b: Path, d: Diff, paths) -> None:
                 if re.match(old, x) and re.match(new, y):
                     d.expected.append(f"{name}:{i + 1}: {x!r} -> {y!r}")
                     la[i] = lb[i]
+    if numbers:
+        _text_numbers(la, lb, d, b.name)
     if la != lb:
         for i, (x, y) in enumerate(zip(la, lb)):
             if x != y:
@@ -213,7 +231,7 @@ def compare_text(a: Path, b: Path, d: Diff, paths) -> None:
             d.problems.append(f"{b.name}: {len(la)} lines != {len(lb)}")
 
 
-def compare_file(a: Path, b: Path, tol: float, paths) -> Diff:
+def compare_file(a: Path, b: Path, tol: float, paths, numbers: bool = False) -> Diff:
     d = Diff(tol)
     if not b.exists():
         d.problems.append(f"{b}: missing")
@@ -228,7 +246,7 @@ def compare_file(a: Path, b: Path, tol: float, paths) -> Diff:
     elif suf == ".npy":
         d.arrays(np.load(a), np.load(b), b.name)
     else:
-        compare_text(a, b, d, paths)
+        compare_text(a, b, d, paths, numbers)
     return d
 
 
@@ -260,6 +278,9 @@ def regenerate(base: Path, out: Path) -> None:
     run(["report", str(base / "acq" / "session.h5")], "acq_report.txt")
     run(["report", str(seg / "session.h5")], "seg_report.txt")
     run(["report", str(out / "beams" / "session.h5")], "beams_report.txt")
+    if (base / "replay_beams.h5").exists():   # replay of the baseline's own demo session
+        (out / "replay_beams.h5").unlink(missing_ok=True)
+        run(["replay", str(base / "beams" / "session.h5"), "-o", str(out / "replay_beams.h5")])
 
 
 def main(argv=None) -> int:
@@ -277,6 +298,8 @@ def main(argv=None) -> int:
     paths = [(str(out), "<OUT>"), (str(base), "<OUT>")]
     files = ["demo.stdout", "track_dir.csv", "track_sess.csv", "acq_report.txt",
              "seg_report.txt", "beams_report.txt"]
+    if (base / "replay_beams.h5").exists():
+        files.append("replay_beams.h5")
     for sub in ("beams", "sim_beams", "sim_far", "sim_near", "sim_segmented"):
         files += sorted(str(p.relative_to(base)) for p in (base / sub).rglob("*") if p.is_file())
     bad = 0
@@ -285,8 +308,8 @@ def main(argv=None) -> int:
         d = compare_file(base / rel, out / rel, a.tol, paths)
         if d.problems and rel in IN_MEMORY_DEMO:
             global SKIP_KEYS
-            SKIP_KEYS = ("evaluations",)
-            d = compare_file(base / rel, out / rel, IN_MEMORY_DEMO[rel], paths)
+            SKIP_KEYS = ("evaluations", "iterations")
+            d = compare_file(base / rel, out / rel, IN_MEMORY_DEMO[rel], paths, numbers=True)
             SKIP_KEYS = ()
             if not d.problems:
                 d.expected.append(f"in-memory demo: numbers equal to {d.max_abs:.1e} "

@@ -14,6 +14,7 @@ are met; ``posemeter demo beams`` exits with :data:`EXIT_FAIL` when they are not
 
 from __future__ import annotations
 
+import sys
 import time
 from pathlib import Path
 
@@ -41,8 +42,9 @@ from core.system_a.sim import BeamsRigConfig, rig_record, simulate_beams, write_
 LIMITS_MAX = {"pitch": 3.0, "yaw": 1.5, "roll": 1.5}
 LIMIT_SIGMA = 1.0
 LIMIT_CHECK_MM = 1.5
-#: exit code of ``demo beams`` when the verdict fails (0: pass; 2: bad input; 1: a bug)
-EXIT_FAIL = 3
+#: exit code of ``demo beams`` when the verdict fails: INTERFACES.md allows 0 (success),
+#: 2 (bad input) and 1 (anything else); a verdict that fails is "anything else"
+EXIT_FAIL = 1
 
 
 def _table_dict(table) -> dict:
@@ -143,4 +145,7 @@ def run_demo(output, seed: int = 0, config: BeamsRigConfig | None = None,
     print(f"{'PASS' if ok else 'FAIL'}: results in {out}/attitude.csv, {out}/summary.json, "
           f"calibrations {out}/wall1_camera.json, {out}/wall2_camera.json{note} "
           f"({time.perf_counter() - t0:.1f} s)")
+    if not ok:
+        print("posemeter: demo beams: the paper's figures are not met (verdict above)",
+              file=sys.stderr)
     return 0 if ok else EXIT_FAIL
