@@ -20,7 +20,6 @@ to the twin over a loopback socket or a pseudo-terminal.  With no file,
 
 from __future__ import annotations
 
-import sys
 import time
 import tomllib
 from dataclasses import dataclass, field
@@ -37,12 +36,9 @@ from devices.turntable import Turntable
 
 
 def _resources() -> Path:
-    """``resources/`` of the source tree, else the copy a wheel installs under
-    ``<prefix>/share/posemeter/resources`` (pyproject ``data-files``)."""
-    here = Path(__file__).resolve().parent.parent / "resources"
-    if here.is_dir():
-        return here
-    return Path(sys.prefix) / "share" / "posemeter" / "resources"
+    """``resources/`` beside the packages: in the source tree, in site-packages (package
+    data of the wheel, pyproject) and in the PyInstaller bundle (``_internal/``) alike."""
+    return Path(__file__).resolve().parent.parent / "resources"
 
 
 RESOURCES = _resources()

@@ -10,17 +10,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import run
 
 from core.cli.main import main
 from core.io.fileio import read_table
 
 ROOT = Path(__file__).resolve().parent.parent
-
-
-def run(argv, capsys):
-    code = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return code, out, err
 
 
 @pytest.fixture(scope="module")
@@ -241,8 +236,9 @@ def _bad_cases(simdir, tmp_path):
     }
 
 
+# "negative sigma" is refused while parsing (usage + error line): tests/test_cli_options.py
 CASES = ["missing file", "missing column", "NaN", "duplicate id", "too few points",
-         "collinear features", "no collinear set", "outside image", "negative sigma",
+         "collinear features", "no collinear set", "outside image",
          "invalid json", "not a plane camera", "parallel beams", "missing z4",
          "no solvable sample", "spot out of range", "duplicate spot", "unknown camera",
          "not a rotation"]

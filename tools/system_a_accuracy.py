@@ -22,6 +22,8 @@ from core.system_a.sim import rig_record, simulate_beams
 
 
 def one(seed: int):
+    """One simulated rig: each wall calibrated from its nine points (model chosen on the check
+    points), the sweep measured by the System A chain, errors against the turntable."""
     sim = simulate_beams(seed)
     records, chk, methods = {}, [], []
     for w in sim.walls:

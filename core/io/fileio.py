@@ -29,6 +29,8 @@ from core.io.errors import InputError
 
 #: significant digits written for floats in CSV and JSON output
 DIGITS = 12
+#: what is stripped around a cell (not Unicode spaces: '\u00a01' is no plain decimal)
+_ASCII_SPACE = " \t\r\n\f\v"
 
 _UMASK = os.umask(0)
 os.umask(_UMASK)
@@ -42,6 +44,9 @@ def atomic_write(path: str | os.PathLike, mode: str = "w", **kwargs) -> Iterator
     On any exception the temporary file is removed and ``path`` is untouched.
     """
     path = Path(path)
+    if path.is_dir():
+        raise InputError("is an existing directory; give the name of a file to write",
+                         str(path))
     directory = path.parent if str(path.parent) else Path(".")
     if not directory.is_dir():
         raise InputError(f"output directory {str(directory)!r} does not exist; create it first",
@@ -239,13 +244,17 @@ def read_table(path: str | os.PathLike, required: Sequence[str],
             continue
         if row[0].lstrip().startswith("#"):
             continue
+        if len(row) > len(header):
+            raise InputError(f"row has {len(row)} fields, the header has {len(header)}; one "
+                             "value per column is needed (decimals with a point, not a comma)",
+                             spath, offset)
         if len(row) < len(header):
             need = max(idx.values()) + 1
             if len(row) < need:
                 raise InputError(f"row has {len(row)} fields, the header has {len(header)}",
                                  spath, offset)
         for c, i in idx.items():
-            cells[c].append(row[i].strip() if i < len(row) else "")
+            cells[c].append(row[i].strip(_ASCII_SPACE) if i < len(row) else "")
         lines.append(offset)
     if len(lines) < min_rows:
         raise InputError(f"{len(lines)} data rows; at least {min_rows} needed", spath)
@@ -253,6 +262,8 @@ def read_table(path: str | os.PathLike, required: Sequence[str],
     for c in wanted:
         values = cells[c]
         if c in numeric:
+            if isinstance(values, list):
+                _plain_decimals(values, c, spath, lines)
             try:  # fast path; on failure the loop below finds the offending line
                 arr = np.asarray(values, dtype=float)
                 ok = bool(np.all(np.isfinite(arr)))
@@ -287,6 +298,18 @@ def read_table(path: str | os.PathLike, required: Sequence[str],
     return Table(spath, columns, np.asarray(lines, dtype=np.int64), header)
 
 
+def _plain_decimals(values: list[str], column: str, path: str, lines) -> None:
+    """Numbers in files are plain ASCII decimals: Python's ``float`` also takes other
+    scripts' digits (``'١٢'`` → 12.0) and digit separators (``'1_000'``)."""
+    joined = "".join(values)
+    if joined.isascii() and "_" not in joined:
+        return
+    for k, s in enumerate(values):
+        if not s.isascii() or "_" in s:
+            raise InputError(f"column {column} is {s!r}, not a plain decimal number; ASCII "
+                             "digits such as 12.5 or -1e-3 are needed", path, lines[k])
+
+
 def _fast_cells(raw_lines: list[str], start: int, idx: dict[str, int], numeric):
     """The cells of a plain CSV body in C (``np.loadtxt``), or ``None`` when the body
     has anything the general reader must handle (quotes, comments, blank lines, a
@@ -299,7 +322,12 @@ def _fast_cells(raw_lines: list[str], start: int, idx: dict[str, int], numeric):
     text = "\n".join(body)
     if '"' in text or "#" in text or "\n\n" in text or "\r" in text:
         return None
+    if not text.isascii() or "_" in text:
+        return None      # float() takes '١٢' and '1_000': the general reader refuses them
     n = len(body)
+    ncols = len(raw_lines[start].split(","))
+    if np.any(np.char.count(np.array(body), ",") != ncols - 1):
+        return None      # short or long rows: the general reader checks them
     cells: dict[str, np.ndarray] = {}
     try:
         num = [c for c in idx if c in numeric]
@@ -330,6 +358,9 @@ def read_json(path: str | os.PathLike) -> dict[str, Any]:
         obj = json.loads(text)
     except json.JSONDecodeError as exc:
         raise InputError(f"invalid JSON ({exc.msg})", spath, exc.lineno) from None
+    except RecursionError:
+        raise InputError("JSON nested too deeply to be a posemeter file; one object of "
+                         "a few levels is needed", spath) from None
     if not isinstance(obj, dict):
         raise InputError("the file must hold one JSON object {...}", spath)
     return obj
