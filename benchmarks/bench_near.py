@@ -150,7 +150,7 @@ def _per_distance_table(sim, res, Rc, tc, lin_R, lin_t, filt=None):
         for name, R, t in methods:
             eul = matrix_to_euler(R[m])
             ang = np.degrees(angle_between(R[m], sim.R[m]))
-            pe = np.linalg.norm(t[m] - sim.t[m], axis=1)
+            pe = np.linalg.norm(t[m] - sim.t_mm[m], axis=1)
             c = compare(sim.time[m], eul, ref)
             rows.append((f"{d / 1000:.0f} m", name, c.stats["pitch"].rms / 60,
                          c.stats["pitch"].max_abs / 60, c.stats["roll"].rms / 60,
@@ -266,8 +266,8 @@ def make_approach_figure(out_dir, seed=0):
     st = streams_from_simulation(sim)
     tr = track(st)
     raw = track(st, TrackerConfig(filter=False))
-    rng = np.linalg.norm(sim.t, axis=1)
-    rel = 100 * relative_error(tr.position, sim.t)
+    rng = np.linalg.norm(sim.t_mm, axis=1)
+    rel = 100 * relative_error(tr.position, sim.t_mm)
     att = np.degrees(np.abs(wrap_angle(tr.euler - sim.euler)))
     att_raw = np.degrees(np.abs(wrap_angle(raw.euler - sim.euler)))
     far = tr.segment == 0
@@ -275,7 +275,7 @@ def make_approach_figure(out_dir, seed=0):
     k = tr.commands[0][0]
 
     def steps(tr_):
-        dev_ = np.linalg.norm(np.diff(tr_.position, axis=0) - np.diff(sim.t, axis=0), axis=1)
+        dev_ = np.linalg.norm(np.diff(tr_.position, axis=0) - np.diff(sim.t_mm, axis=0), axis=1)
         return [float(dev_[k - 100:k].max()), float(dev_[k:k + 30].max()),
                 float(dev_[k + 30:k + 130].max())]
     fig, axes = plt.subplots(3, 1, figsize=(7.0, 6.0), sharex=True, dpi=80)

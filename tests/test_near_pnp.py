@@ -113,7 +113,7 @@ def test_covariance_predicts_the_actual_scatter():
     sim = simulate_near(4, frames_per_distance=300, n_images=0, centroid_sigma_px=0.05)
     res = solve_planar_pose(CAM, sim.target, sim.uv, sigma_px=0.05, track=True)
     z = (res.euler - sim.euler) / res.sd[:, :3]
-    zt = (res.t - sim.t) / res.sd[:, 3:]
+    zt = (res.t - sim.t_mm) / res.sd[:, 3:]
     rms_z = np.sqrt(np.mean(np.concatenate([z, zt], 1) ** 2, axis=0))
     assert np.all((rms_z > 0.8) & (rms_z < 1.25)), rms_z
 
@@ -137,7 +137,7 @@ def test_no_worse_than_opencv_ippe_refine_lm_and_no_flips():
         ours = np.degrees(angle_between(res.R[m], sim.R[m]))
         theirs = np.degrees(angle_between(Rc[m], sim.R[m]))
         assert np.sqrt(np.mean(ours ** 2)) <= 1.001 * np.sqrt(np.mean(theirs ** 2))
-        pos, pos_cv = res.t[m] - sim.t[m], tc[m] - sim.t[m]
+        pos, pos_cv = res.t[m] - sim.t_mm[m], tc[m] - sim.t_mm[m]
         assert np.sqrt(np.mean(pos ** 2)) <= 1.001 * np.sqrt(np.mean(pos_cv ** 2))
         assert ours.max() < 5.0  # no flip
 

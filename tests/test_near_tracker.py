@@ -138,9 +138,9 @@ def test_approach_35_to_1_m_is_continuous_and_meets_the_papers_accuracy(approach
     assert np.all(tr.quality == OK) and np.all(np.isfinite(tr.position))
     assert [cmd for _, _, cmd in tr.commands] == [INNER_ON, OUTER_OFF]
     far = tr.segment == FAR
-    rng = np.linalg.norm(sim.t, axis=1)
+    rng = np.linalg.norm(sim.t_mm, axis=1)
     assert rng[far].min() > 4700 and rng[~far].max() < 4800
-    rel = relative_error(tr.position, sim.t)
+    rel = relative_error(tr.position, sim.t_mm)
     assert rel[far].max() < 0.005                      # far segment: 0.5 %
     under5 = rng < 5000
     att = np.degrees(np.abs(wrap_angle(tr.euler - sim.euler)))
@@ -156,7 +156,7 @@ def test_no_gap_and_no_jump_at_the_hand_over(approach):
 
     def step_errors(tr):
         k = tr.commands[0][0]
-        dev = np.linalg.norm(np.diff(tr.position, axis=0) - np.diff(sim.t, axis=0), axis=1)
+        dev = np.linalg.norm(np.diff(tr.position, axis=0) - np.diff(sim.t_mm, axis=0), axis=1)
         return dev[k - 100:k].max(), dev[k:k + 30].max(), dev[k + 30:k + 130].max()
 
     tr = track(st)

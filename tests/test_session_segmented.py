@@ -31,7 +31,7 @@ def test_segmented_round_trip_bit_for_bit(seg):
     assert np.array_equal(s.streams["line_peaks"]["u"], sim.line_u, equal_nan=True)
     assert np.array_equal(s.streams["area_camera"]["v"], sim.near_uv[..., 1], equal_nan=True)
     assert np.array_equal(s.streams["tilt"]["roll"], sim.tilt[:, 1])
-    assert np.array_equal(s.reference["pose"]["Z"], sim.t[:, 2])
+    assert np.array_equal(s.reference["pose"]["Z"], sim.t_mm[:, 2])
     again = segmented_pipeline(s.streams, s.calibrations, s.config)["pose"]
     for k, v in again.items():
         assert np.array_equal(v, s.results["pose"][k], equal_nan=v.dtype.kind == "f"), k

@@ -9,7 +9,6 @@ from pathlib import Path
 
 import numpy as np
 
-from core.geometry.attitude import Attitude, Pose
 from core.io.arrays import check_frames, read_image
 from core.io.errors import InputError
 from core.io.fileio import read_table, write_json, write_table
@@ -138,7 +137,7 @@ def write_near_simulation(sim, d: Path) -> list[str]:
     write_table(d / "obs.csv", {"frame": fr, "point": names, "u": sim.uv[..., 0].ravel(),
                                 "v": sim.uv[..., 1].ravel(), "t": np.repeat(sim.time, n)})
     write_table(d / "truth.csv", {"frame": np.arange(F), "t": sim.time,
-                                  **Pose(sim.t, Attitude(sim.euler)).columns(degrees=True),
+                                  **sim.pose.columns(degrees=True),
                                   "distance": sim.distance_mm})
     write_table(d / "tilt.csv", {"t": sim.tilt_time, "pitch": deg(sim.tilt[:, 0]),
                                  "roll": deg(sim.tilt[:, 1])},

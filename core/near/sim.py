@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import erf
 
+from core.geometry.attitude import Attitude, Pose
 from core.geometry.camera import PinholeCamera, camera_from_fov, project
 from core.geometry.rotation import euler_to_matrix
 from core.near.pnp import PlanarTarget, ring_target
@@ -40,7 +41,7 @@ DIST = (-0.08, 0.015, 2e-4, -1e-4, 0.0)
 class NearSimulation:
     """One simulated near-segment run (arrays over the ``F`` camera frames).
 
-    ``time`` (F,) s; ``R`` (F, 3, 3), ``t`` (F, 3) mm, ``euler`` (F, 3) rad: the true pose
+    ``time`` (F,) s; ``R`` (F, 3, 3), ``t_mm`` (F, 3) mm, ``euler`` (F, 3) rad: the true pose
     (target → camera); ``distance_mm`` (F,) the nominal distance of the block the frame
     belongs to; ``uv_true`` / ``uv`` (F, 4, 2) px: exact and noisy centroids of the LEDs
     in ``target.names`` order; ``centroid_sigma_px`` the noise added.
@@ -54,7 +55,7 @@ class NearSimulation:
     target: PlanarTarget
     time: np.ndarray
     R: np.ndarray
-    t: np.ndarray
+    t_mm: np.ndarray
     euler: np.ndarray
     distance_mm: np.ndarray
     uv_true: np.ndarray
@@ -66,6 +67,11 @@ class NearSimulation:
     tilt_sigma: float
     images: np.ndarray
     image_frames: np.ndarray
+
+    @property
+    def pose(self) -> Pose:
+        """The true pose ``(t_mm, euler)`` as a :class:`core.geometry.attitude.Pose`."""
+        return Pose(self.t_mm, Attitude(self.euler))
 
 
 def near_camera() -> PinholeCamera:

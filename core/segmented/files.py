@@ -7,7 +7,6 @@ from pathlib import Path
 
 import numpy as np
 
-from core.geometry.attitude import Attitude, Pose
 from core.io.fileio import write_json, write_table
 from core.near.files import target_json
 
@@ -43,7 +42,7 @@ def write_segmented_simulation(sim, d: Path) -> list[str]:
                                 "v": sim.near_uv[..., 1].ravel()[ok],
                                 "t": np.repeat(sim.time, n)[ok]})
     write_table(d / "truth.csv", {"frame": np.arange(N), "t": sim.time,
-                                  **Pose(sim.t, Attitude(sim.euler)).columns(degrees=True)})
+                                  **sim.pose.columns(degrees=True)})
     write_table(d / "tilt.csv", {"t": sim.tilt_time, "pitch": deg(sim.tilt[:, 0]),
                                  "roll": deg(sim.tilt[:, 1])},
                 comments=[f"tilt sensor: zero offset pitch {deg(sim.tilt_offset[0]):.4f} deg, "

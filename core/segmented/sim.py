@@ -31,6 +31,7 @@ import numpy as np
 from core.far.linecal import calibrate_rig
 from core.far.linecam import LineRig
 from core.far.sim import STROBE_PATTERN, FarConfig, make_rig, sample_points, survey
+from core.geometry.attitude import Attitude, Pose
 from core.geometry.camera import PinholeCamera
 from core.geometry.rotation import euler_to_matrix
 from core.near.pnp import PlanarTarget, ring_target
@@ -45,7 +46,7 @@ class SegmentedSimulation:
     """One simulated approach.
 
     Tracker clock (area-camera frames, N): ``time`` (N,) s; truth ``R`` (N, 3, 3)
-    target → measuring frame, ``t`` (N, 3) mm (ring centre), ``euler`` (N, 3) rad;
+    target → measuring frame, ``t_mm`` (N, 3) mm (ring centre), ``euler`` (N, 3) rad;
     ``near_uv`` (N, 4, 2) px noisy inner-LED centroids (NaN outside the image).
     Line-camera frames (M): ``line_time`` (M,) s, ``line_counter`` (M,) frame counter,
     ``line_led`` (M,) index of the lit outer LED (−1: the dark slot), ``line_u``
@@ -63,7 +64,7 @@ class SegmentedSimulation:
     rig_true: LineRig
     time: np.ndarray
     R: np.ndarray
-    t: np.ndarray
+    t_mm: np.ndarray
     euler: np.ndarray
     near_uv: np.ndarray
     centroid_sigma_px: float
@@ -76,6 +77,11 @@ class SegmentedSimulation:
     tilt_time: np.ndarray
     tilt: np.ndarray
     tilt_offset: np.ndarray
+
+    @property
+    def pose(self) -> Pose:
+        """The true pose ``(t_mm, euler)`` as a :class:`core.geometry.attitude.Pose`."""
+        return Pose(self.t_mm, Attitude(self.euler))
 
 
 def calibrated_line_rig(rng, line_sigma_px: float, cfg: FarConfig | None = None):

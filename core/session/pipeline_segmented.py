@@ -102,8 +102,7 @@ register_pipeline(KIND, segmented_pipeline, units=UNITS)
 def pose_reference(sim) -> dict:
     """The reference groups of a simulated near or segmented run: the true pose
     (``pose``) and the tilt-sensor reading (``pose_tilt``)."""
-    return {"pose": {"t": sim.time, "X": sim.t[:, 0], "Y": sim.t[:, 1], "Z": sim.t[:, 2],
-                     "pitch": sim.euler[:, 0], "yaw": sim.euler[:, 1], "roll": sim.euler[:, 2]},
+    return {"pose": {"t": sim.time, **sim.pose.columns()},
             "pose_tilt": {"t": sim.tilt_time, "pitch": sim.tilt[:, 0], "roll": sim.tilt[:, 1]}}
 
 
