@@ -96,6 +96,10 @@ class MainWindow(QMainWindow):
             self.device_tabs.addTab(p, d.name)
         self.tabs.addTab(self.device_tabs, "Devices")
         self._add_optional_tabs()
+        if self.system_a is not None:           # the wizard grabs frames from the wall cameras
+            from app.systema_dashboard import WallCameraPanel, attach_grab_frame
+            attach_grab_frame(self.wizard, {n: p for n, p in self.panels.items()
+                                            if isinstance(p, WallCameraPanel)})
         self.events = QPlainTextEdit()
         self.events.setReadOnly(True)
         self.events.setMaximumBlockCount(2000)

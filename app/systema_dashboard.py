@@ -197,9 +197,12 @@ class WallCameraPanel(CameraPanel):
         lay.addWidget(sb)
         return sb
 
-    def grab(self) -> np.ndarray | None:
-        """A copy of the newest image (for the nine-point wizard's "grab frame"), or None."""
-        return None if self.frame is None else np.array(self.frame.data)
+    def grab_frame(self) -> tuple[np.ndarray, int] | None:
+        """A copy of the newest image and its frame counter (for the nine-point wizard's
+        "Grab frame"), or None before the first frame.  (Not ``grab``: that is QWidget's
+        screenshot.)"""
+        f = self.frame
+        return None if f is None else (np.array(f.data), int(f.counter))
 
     def _take_spots(self, spots: dict) -> None:
         s = spots.get(self.name)
@@ -293,3 +296,49 @@ def screenshots(out: str, seconds: float = 10.0) -> list[str]:
 if __name__ == "__main__":  # pragma: no cover
     import sys
     screenshots(sys.argv[1] if len(sys.argv) > 1 else "docs/img")
+
+
+def attach_grab_frame(wizard, panels: dict) -> None:
+    """Give the nine-point wizard (:class:`app.wallcal.WallCalibrationWizard`) a "Grab
+    frame" from a connected wall camera, beside its "Open image…": the newest frame of
+    the chosen camera's panel (``panels``: name → :class:`WallCameraPanel`).  On a
+    simulated camera the survey table and check points of that wall are filled too
+    (as the wizard's "Simulated wall" does); on a real one the operator imports them."""
+    if not panels:
+        return
+    from PySide6.QtWidgets import QComboBox
+    lay = wizard.image_info.parentWidget().layout()
+    combo = QComboBox()
+    combo.addItems(list(panels))
+    btn = QPushButton("Grab frame")
+    btn.setToolTip("take the newest image of the chosen wall camera (acquisition running)")
+    i = lay.indexOf(wizard.image_info)
+    lay.insertWidget(i, btn)
+    lay.insertWidget(i + 1, combo)
+    wizard.grab_combo, wizard.grab_button = combo, btn
+
+    def grab() -> bool:
+        name = combo.currentText()
+        panel = panels[name]
+        got = panel.grab_frame()
+        if got is None:
+            wizard.image_info.setText(f"{name}: no frame yet — start the acquisition first")
+            return False
+        img, counter = got
+        dev = panel.device
+        wall = getattr(getattr(dev, "scene", None), "walls", {}).get(name) \
+            if getattr(dev, "KIND", "") == "sim-wallcam" else None
+        wizard.sim_wall = wall
+        wizard.image_path = f"{name} frame {counter}"
+        wizard.set_image(img, f"{name} (live, frame {counter})")
+        if wall is not None:
+            wizard.set_survey(wall.feature_ids, wall.feature_xy, wall.feature_lines)
+            wizard.check = (wall.check_uv, wall.check_xy)
+            wizard.check_source = f"simulated {name}"
+            wizard.check_info.setText(f"{len(wall.check_uv)} check points ({wizard.check_source})")
+            wizard.collinear.setRowCount(0)
+            wizard._redraw()
+        return True
+
+    btn.clicked.connect(grab)
+    wizard.grab_frame = grab

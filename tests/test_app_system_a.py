@@ -52,9 +52,28 @@ def test_system_a_dashboard_live_statistics_and_recording(window, qtbot, tmp_pat
     w.device_tabs.setCurrentWidget(panel)
     qtbot.waitUntil(lambda: len(panel.labels) == 2, timeout=20000)
     assert sorted(lab.toPlainText() for lab in panel.labels) == ["spot 1", "spot 2"]
-    img = panel.grab()                       # what the wizard's "grab frame" takes
+    img, counter = panel.grab_frame()        # what the wizard's "Grab frame" takes
     assert img.shape == (1024, 1280) and img.dtype == np.uint8
     assert not np.shares_memory(img, panel.frame.data)
+    # the nine-point wizard grabs a live frame of wall 2; on the simulated camera it gets
+    # that wall's survey too; rough clicks on the nine marks refine onto them
+    wz = w.wizard
+    wz.grab_combo.setCurrentText("wall2")
+    assert wz.grab_frame()
+    assert wz.img.shape == (1024, 1280) and "wall2 (live, frame" in wz.image_info.text()
+    assert wz.features.rowCount() == 9 and wz.check is not None
+    truth = w.acq.rig.scene.feature_uv("wall2")
+    off = []
+    for k, (u, v) in enumerate(truth):
+        wz.features.setCurrentCell(k, 4)
+        ru, rv = wz.place(u + 0.8, v - 0.6)
+        off.append(np.hypot(ru - u, rv - v))
+    # the wizard's centroid refinement on the textured, lamp-lit wall: within ~1 px
+    assert max(off) < 1.5, np.round(off, 2)
+    assert wz.calibrate()
+    qtbot.waitUntil(lambda: not wz.busy, timeout=60000)
+    assert wz.error is None and wz.result is not None
+    assert wz.result.record["methods"][wz.result.record["mapping"]]["features_rms_px"] < 1.5
     panel.gain.setValue(2.0)
     assert w.acq.devices["wall1"].params["gain"] == 2.0
     qtbot.waitUntil(lambda: "fps" in panel.rate.text(), timeout=10000)
@@ -63,4 +82,5 @@ def test_system_a_dashboard_live_statistics_and_recording(window, qtbot, tmp_pat
     assert s.kind == "beams" and s.complete
     assert len(s.results["attitude"]["t"]) >= 100 and len(s.reference["attitude"]["t"]) >= 100
     st = s.statistics["groups"]["attitude"]["attitude"]["aligned"]
-    assert all(st[a]["std"] < 1.0 for a in ("pitch", "yaw", "roll"))
+    assert all(st[a]["std"] < 1.0 for a in ("pitch", "yaw", "roll")), \
+        (st, w.acq.system_a.pipeline.stats)
