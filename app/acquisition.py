@@ -420,5 +420,25 @@ class Acquisition:
         d.zero()
         return True
 
+    def inject(self, device: str, kind: str, n: float = 1) -> bool:
+        """Tell a simulated twin to fail (``kind`` as its ``inject``): the sim server's
+        board, an in-process board twin, or a simulated camera."""
+        srv = getattr(self.rig, "_server", None)
+        if srv is not None and device in srv.info.get("boards", {}):
+            srv.inject(device, kind, n)
+            return True
+        for t in self.rig.twins:
+            if getattr(t, "camera", None) == device and hasattr(t, "inject"):
+                t.inject(kind, n)
+                return True
+        d = self.devices.get(device)
+        if d is not None and hasattr(d, "inject"):
+            d.inject(kind, int(n))
+            return True
+        return False
+
+    def set_view(self, devices) -> None:
+        """In-process every display frame reaches the bridge (nothing to select)."""
+
     def describe(self) -> dict[str, Any]:
         return {"name": self.cfg.name, "path": self.cfg.path, "simulated": self.simulated}

@@ -16,6 +16,7 @@ simulated twins.
 from __future__ import annotations
 
 import datetime as _dt
+import os
 import sys
 import time
 from pathlib import Path
@@ -56,10 +57,20 @@ def default_session_path() -> str:
 
 class MainWindow(QMainWindow):
     def __init__(self, rig: str | None = None, autostart: bool = False,
-                 parent: QWidget | None = None):
+                 parent: QWidget | None = None, worker: bool | None = None,
+                 worker_options: dict | None = None):
         super().__init__(parent)
         self.bridge = Bridge(self)
-        self.acq = Acquisition(rig, self.bridge.post)
+        if worker is None:
+            worker = os.environ.get("POSEMETER_GUI_INPROCESS", "") in ("", "0")
+        self.worker = bool(worker)
+        if self.worker:         # acquisition and measurement in their own process
+            from app.worker import WorkerAcquisition
+            self.acq = WorkerAcquisition(rig, self.bridge.post, worker_options)
+        else:
+            self.acq = Acquisition(rig, self.bridge.post)
+        self.worker_fault: str | None = None
+        self.last_recording: str | None = None
         self.setWindowTitle(f"posemeter — {self.acq.cfg.name}")
         self.resize(1400, 900)
         self.close_stop_s: float | None = None
@@ -95,6 +106,9 @@ class MainWindow(QMainWindow):
         self.tabs.addTab(self.events, "Events")
         self.n_events = 0
         self.bridge.on("event", self._on_event, self)
+        self.bridge.on("worker", self._on_worker, self)
+        self.tabs.currentChanged.connect(self._view_changed)
+        self.device_tabs.currentChanged.connect(self._view_changed)
 
         self._build_toolbar()
         self.status = QLabel("stopped")
@@ -160,10 +174,35 @@ class MainWindow(QMainWindow):
             self.record_path.setText(path)
 
     # ------------------------------------------------------------------ actions
+    def _view_changed(self, *_a) -> None:
+        """Tell the acquisition which device's display frames the window shows."""
+        w = self.device_tabs.currentWidget()
+        shown = [w.name] if (w is not None and self.tabs.currentWidget() is self.device_tabs
+                             and hasattr(w, "name")) else []
+        self.acq.set_view(shown)
+
+    def _on_worker(self, d: dict) -> None:
+        """The acquisition worker died: say so, keep the window usable (Start restarts)."""
+        self.worker_fault = d.get("message", "acquisition worker died")
+        rec = d.get("recording")
+        msg = f"FAULT: {self.worker_fault}" + (
+            f"; the recording {Path(rec).name} is readable up to its last flush" if rec else "")
+        self._log_line(time.time(), "app", "error", msg + "; press Start to restart")
+        self.dashboard.running = False
+        self.act_start.setEnabled(True)
+        self.act_stop.setEnabled(False)
+        self.rec_status.setText("")
+        self.status.setText(msg + "   — press Start to restart")
+        self.status.setStyleSheet("color: #c62828")
+        for p in self.panels.values():
+            p.set_state("fault")
+
     def start(self) -> None:
         if self.acq.running:
             return
         t_start = time.time()
+        self.worker_fault = None
+        self.status.setStyleSheet("")
         if self.acq.t_stopped is not None:
             gap = t_start - self.acq.t_stopped
             self._log_line(t_start, "app", "info",
@@ -173,6 +212,7 @@ class MainWindow(QMainWindow):
         for p in self.panels.values():
             p.reset(t_start)
         self.acq.start()
+        self._view_changed()
         self.dashboard.running = True
         if self.record_box.isChecked():
             self._start_recording()
@@ -207,6 +247,7 @@ class MainWindow(QMainWindow):
             self.rec_status.setText(f"cannot record: {exc}")
             self.record_box.setChecked(False)
             return
+        self.last_recording = p
         self.rec_status.setText(f"● recording {Path(p).name}")
         self.rec_status.setStyleSheet("color: #c62828")
 
@@ -219,7 +260,7 @@ class MainWindow(QMainWindow):
 
     def _poll_stats(self) -> None:
         st = self.acq.stats()
-        if not st:
+        if not st or self.worker_fault:
             return
         frames = lost = ring = 0
         for name, c in st.items():

@@ -1,0 +1,566 @@
+"""The acquisition in a worker process: the GUI's interpreter only draws (issue 13).
+
+Why a process: the drivers' parsers, the engine's dispatcher, the far pipeline's peak
+search over 8000 lines/s, the near pipeline, the recorder and the in-process camera
+twin are Python; sharing one interpreter (one GIL) with Qt's drawing made the screen
+lag seconds behind and the pipelines skip batches (docs/app.md, docs/benchmarks.md).
+Threads cannot fix that; a second interpreter can.  The worker runs
+:class:`app.acquisition.Acquisition` unchanged (rig, twins, engine, pipelines,
+recorder); the GUI process keeps a :class:`WorkerAcquisition`, which has the same
+methods, so :class:`app.main.MainWindow` and its widgets do not change.
+
+Transport (plain ``multiprocessing``, ``spawn`` context — a fork of a process that
+runs Qt and threads is unsafe; pyqtgraph's ``multiprocess`` module proxies objects
+call by call, which is the chatty pattern we want to avoid):
+
+* **one duplex pipe**.  GUI → worker: calls (``start``, ``stop``, ``start_recording``
+  …), answered by a reply.  Worker → GUI: every ``SEND_S`` (10 ms) one pickled list of
+  what ``Acquisition`` posted meanwhile (``sample``, ``tilt``, ``event`` — the keep
+  policy, all of them, in order), the newest display frame of the devices the GUI
+  shows (``line``/``peaks``: 4 kB; at most ``DISPLAY_HZ``), and twice a second the
+  engine's counters.  Dashboard samples are already reduced in the worker (one row per
+  far batch, one per camera frame), so the pipe carries kB/s, not the 33 MB/s of raw
+  lines.
+* **shared memory for images**: the newest image of a shown camera is copied once
+  into a 4-slot :class:`devices.shmring.ShmRing` of the worker; the message names the
+  slot and the frame counter; the GUI copies the slot out and checks the counter
+  afterwards (a slot rewritten meanwhile is dropped and counted, never shown torn).
+  Nothing of an image the display does not show is copied.
+
+A reader thread in the GUI process receives and hands everything to the
+:class:`app.qtbridge.Bridge` (the one way into the GUI thread).  When the pipe ends
+without a ``closed`` message the worker died: the reader posts ``worker`` with its exit
+code and the recording's path; the window shows the fault; the recording's file is
+readable up to its last flush (the recorder flushes every second) and ``Start``
+starts a new worker.  A worker whose GUI dies sees its pipe end and closes the
+recording and the rig itself.
+"""
+
+from __future__ import annotations
+
+import itertools
+import multiprocessing as mp
+import os
+import threading
+import time
+import traceback
+from collections import Counter
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+
+SEND_S = 0.010          # worker → GUI batch period
+DISPLAY_HZ = 30         # display frames (line, image) per device at most
+STATS_S = 0.5           # counters
+READY_TIMEOUT_S = 120.0
+CALL_TIMEOUT_S = 30.0
+CLOSE_TIMEOUT_S = 1.0   # closing the window waits this long, then ends the worker
+
+
+def _plain_meta(meta) -> dict:
+    return {k: v for k, v in dict(meta).items()
+            if v is None or isinstance(v, (bool, int, float, str))}
+
+
+# ====================================================================== worker side
+class _Outbox:
+    """What the worker's Acquisition posts, collected for the sender thread."""
+
+    def __init__(self):
+        self.lock = threading.Lock()
+        self.keep: list = []
+        self.latest: dict = {}
+        self.stats: Counter[str] = Counter()
+
+    def post(self, kind: str, payload: Any, key: Any = None, latest: bool = False) -> None:
+        with self.lock:
+            if latest:
+                if (kind, key) in self.latest:
+                    self.stats["coalesced_in_worker"] += 1
+                self.latest[(kind, key)] = payload
+            else:
+                self.keep.append((kind, payload))
+
+
+class _Worker:
+    def __init__(self, conn, rig, options: dict):
+        from app.acquisition import Acquisition
+        self.conn = conn
+        self.send_lock = threading.Lock()
+        self.out = _Outbox()
+        self.acq = Acquisition(rig, self.out.post, **options.get("acquisition", {}))
+        self.view: set[str] = set()
+        self.rings: dict[str, Any] = {}
+        self.stop_sending = threading.Event()
+        self._last_shown: dict[str, int] = {}
+
+    def send(self, msg) -> None:
+        with self.send_lock:
+            self.conn.send(msg)
+
+    # ------------------------------------------------------------ sender thread
+    def _image_msg(self, f) -> tuple | None:
+        from devices.shmring import ShmRing
+        img = np.asarray(f.data)
+        ring = self.rings.get(f.device)
+        if ring is None or ring.shape != img.shape or ring.dtype != img.dtype:
+            if ring is not None:
+                ring.close()
+            ring = self.rings[f.device] = ShmRing(4, img.shape, img.dtype)
+        k = int(f.counter)
+        ring.slot(k)[...] = img
+        ring.commit(k)
+        return ("image_shm", f.device, k, f.t_host, f.t_device, _plain_meta(f.meta),
+                ring.name, img.shape, img.dtype.str)
+
+    def _sender(self) -> None:
+        next_display = next_stats = 0.0
+        while not self.stop_sending.wait(SEND_S):
+            now = time.monotonic()
+            with self.out.lock:
+                items, self.out.keep = self.out.keep, []
+                frames = []
+                if now >= next_display:
+                    next_display = now + 1.0 / DISPLAY_HZ
+                    frames, self.out.latest = list(self.out.latest.items()), {}
+            for (kind, key), f in frames:
+                if f.device not in self.view or self._last_shown.get(f.device) == f.counter:
+                    continue
+                self._last_shown[f.device] = f.counter
+                if kind == "image":
+                    try:
+                        items.append(("image_shm", self._image_msg(f)))
+                    except Exception:               # no shared memory: skip the display
+                        self.out.stats["image_errors"] += 1
+                else:
+                    items.append(("frame", (f.device, f.counter, f.t_host, f.t_device, f.kind,
+                                            np.asarray(f.data), _plain_meta(f.meta))))
+            if now >= next_stats:
+                next_stats = now + STATS_S
+                items.append(("stats", self._stats()))
+            if items:
+                try:
+                    self.send(("batch", items))
+                except (OSError, EOFError, BrokenPipeError):
+                    return
+
+    def _stats(self) -> dict:
+        st = self.acq.stats()
+        r = os.times()
+        return {"acq": st, "running": self.acq.running,
+                "recording": None if self.acq.recording is None else self.acq.recording.path,
+                "worker": {"cpu_s": r.user + r.system, **self.out.stats}}
+
+    # ------------------------------------------------------------ calls
+    def call(self, name: str, args: tuple, kw: dict) -> Any:
+        acq = self.acq
+        if name == "start":
+            acq.start()
+            return None
+        if name == "stop":
+            return acq.stop(*args, **kw)
+        if name == "start_recording":
+            return acq.start_recording(*args, **kw)
+        if name == "stop_recording":
+            return acq.stop_recording(*args, **kw)
+        if name == "zero_tilt":
+            return acq.zero_tilt(*args)
+        if name == "inject":
+            return acq.inject(*args)
+        if name == "view":
+            self.view = set(args[0])
+            return None
+        if name == "stats":
+            return self._stats()
+        raise ValueError(f"unknown worker call {name!r}")
+
+    def run(self, profile: str | None) -> None:
+        sender = threading.Thread(target=self._sender, name="worker-send", daemon=True)
+        sender.start()
+        try:
+            while True:
+                try:
+                    msg = self.conn.recv()
+                except (EOFError, OSError):       # the GUI is gone: close cleanly
+                    break
+                if msg[0] == "close":
+                    break
+                _, cid, name, args, kw = msg
+                try:
+                    res, err = self.call(name, args, kw), None
+                except Exception as exc:
+                    res, err = None, (type(exc).__name__, str(exc), traceback.format_exc())
+                try:
+                    self.send(("reply", cid, res, err))
+                except (OSError, EOFError):
+                    break
+        finally:
+            t = self.acq.close()
+            self.stop_sending.set()
+            sender.join(1.0)
+            for r in self.rings.values():
+                r.close()
+            if profile:
+                from app import profiling
+                profiling.stop(profile)
+            try:
+                self.send(("closed", {"stop_s": t, "stats": self._stats()}))
+            except Exception:
+                pass
+
+
+def worker_main(conn, rig, options: dict) -> None:
+    """The worker process: build the acquisition, say ``ready``, serve calls."""
+    profile = options.get("profile")
+    if profile:
+        from app import profiling
+        profiling.start()
+    try:
+        w = _Worker(conn, rig, options)
+        w.acq.open()
+        w.send(("ready", {"pid": os.getpid(), "twin_pids": _twin_pids(w.acq)}))
+    except BaseException as exc:
+        try:
+            conn.send(("failed", f"{type(exc).__name__}: {exc}", traceback.format_exc()))
+        finally:
+            return
+    w.run(profile)
+
+
+def _twin_pids(acq) -> list[int]:
+    srv = getattr(acq.rig, "_server", None)
+    return [srv.proc.pid] if srv is not None else []
+
+
+# ====================================================================== GUI side
+@dataclass(frozen=True)
+class DeviceInfo:
+    """What the GUI knows of a device that lives in the worker."""
+
+    name: str
+    KIND: str
+    type: str
+    sim: bool
+
+
+def _kind_of(spec) -> str:
+    from devices.rigconfig import DRIVERS
+    if spec.sim and spec.type == "areacam":
+        from devices.areacam import SimAreaCamera
+        return SimAreaCamera.KIND
+    if spec.sim and spec.type == "wallcam":
+        from devices.wallcam import SimWallCamera
+        return SimWallCamera.KIND
+    return getattr(DRIVERS[spec.type], "KIND", spec.type)
+
+
+class _RigView:
+    def __init__(self, cfg):
+        self.cfg = cfg
+        self.devices = [DeviceInfo(s.name, _kind_of(s), s.type, s.sim) for s in cfg.devices]
+
+
+class WorkerError(RuntimeError):
+    pass
+
+
+class WorkerAcquisition:
+    """GUI-side stand-in for :class:`app.acquisition.Acquisition` (same methods) whose
+    work runs in a worker process; ``post`` gets what the worker's acquisition posted,
+    on the reader thread (give it :meth:`app.qtbridge.Bridge.post`)."""
+
+    def __init__(self, rig=None, post: Callable | None = None, options: dict | None = None):
+        from devices.rigconfig import load_rig
+        self.rig_arg = None if rig is None else str(rig)
+        self.cfg = load_rig(rig)                 # a bad rig file fails here, in the GUI
+        self.rig = _RigView(self.cfg)
+        self.post = post or (lambda *a, **k: None)
+        self.options = dict(options or {})
+        self.proc = None
+        self.conn = None
+        self.pid: int | None = None
+        self.twin_pids: list[int] = []
+        self._reader: threading.Thread | None = None
+        self._ids = itertools.count(1)
+        self._replies: dict[int, tuple] = {}
+        self._cv = threading.Condition()
+        self._stats: dict = {}
+        self._running = False
+        self.recording: str | None = None
+        self.fault: str | None = None
+        self.t_stopped: float | None = None
+        self.last_stop_s: float | None = None
+        self._closing = False
+        self._closed_msg: dict | None = None
+        self._shm: dict[str, Any] = {}
+        self.counts: Counter[str] = Counter()
+        self._cpu_dead = 0.0
+
+    # ------------------------------------------------------------ lifecycle
+    @property
+    def devices(self) -> dict:
+        return {d.name: d for d in self.rig.devices}
+
+    @property
+    def simulated(self) -> bool:
+        return any(d.sim for d in self.cfg.devices)
+
+    @property
+    def running(self) -> bool:
+        return self._running and self.alive
+
+    @property
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.is_alive()
+
+    def open(self) -> "WorkerAcquisition":
+        if self.alive:
+            return self
+        ctx = mp.get_context("spawn")
+        parent, child = ctx.Pipe(duplex=True)
+        self.proc = ctx.Process(target=worker_main, args=(child, self.rig_arg, self.options),
+                                name="posemeter-acquisition", daemon=True)
+        self.proc.start()
+        child.close()                       # so that the worker's death ends our recv
+        self.conn = parent
+        self.fault = None
+        self._closing = False
+        self._closed_msg = None
+        self._replies.clear()
+        if not parent.poll(READY_TIMEOUT_S):
+            self._kill()
+            raise WorkerError("the acquisition worker did not start within "
+                              f"{READY_TIMEOUT_S:.0f} s")
+        try:
+            msg = parent.recv()
+        except EOFError:
+            code = self.proc.exitcode
+            raise WorkerError(f"the acquisition worker ended while starting (exit code {code})") \
+                from None
+        if msg[0] == "failed":
+            self.proc.join(5.0)
+            raise WorkerError(f"the acquisition worker could not open the rig: {msg[1]}")
+        self.pid = msg[1]["pid"]
+        self.twin_pids = list(msg[1].get("twin_pids", []))
+        self._reader = threading.Thread(target=self._read_loop, name="worker-recv", daemon=True)
+        self._reader.start()
+        return self
+
+    def _kill(self) -> None:
+        if self.proc is not None and self.proc.is_alive():
+            self.proc.kill()
+            self.proc.join(2.0)
+
+    # ------------------------------------------------------------ reader thread
+    def _read_loop(self) -> None:
+        conn, proc = self.conn, self.proc
+        while True:
+            try:
+                msg = conn.recv()
+            except (EOFError, OSError):
+                break
+            except Exception as exc:                  # pragma: no cover - a bad pickle
+                self.counts["bad_messages"] += 1
+                self.last_error = exc
+                continue
+            tag = msg[0]
+            if tag == "batch":
+                for kind, payload in msg[1]:
+                    self._dispatch(kind, payload)
+            elif tag == "reply":
+                with self._cv:
+                    self._replies[msg[1]] = (msg[2], msg[3])
+                    self._cv.notify_all()
+            elif tag == "closed":
+                self._closed_msg = msg[1]
+                self._stats = msg[1]["stats"].get("acq", self._stats)
+        # the pipe ended
+        proc.join(2.0)
+        with self._cv:
+            self._cv.notify_all()
+        if self._closed_msg is None and not self._closing:
+            code = proc.exitcode
+            self.fault = (f"acquisition worker (pid {proc.pid}) died, exit code {code}")
+            rec, self.recording = self.recording, None
+            self._running = False
+            self.t_stopped = time.time()
+            self.post("worker", {"state": "dead", "exitcode": code, "message": self.fault,
+                                 "recording": rec})
+        self._release_shm()
+
+    def _dispatch(self, kind: str, payload) -> None:
+        from devices.base import Frame
+        if kind == "stats":
+            self._stats = payload.get("acq", {})
+            self._worker_stats = payload.get("worker", {})
+            self._running = bool(payload.get("running"))
+            return
+        if kind == "frame":
+            dev, counter, th, td, k, data, meta = payload
+            self.post(k, Frame(dev, counter, th, td, k, data, meta), key=dev, latest=True)
+            return
+        if kind == "image_shm":
+            f = self._read_image(payload)
+            if f is not None:
+                self.post("image", f, key=f.device, latest=True)
+            return
+        self.post(kind, payload)
+
+    def _read_image(self, msg):
+        from devices.base import Frame
+        from devices.shmring import ShmRing
+        _, dev, counter, th, td, meta, name, shape, dtype = msg
+        ring = self._shm.get(name)
+        if ring is None:
+            try:
+                ring = self._shm[name] = ShmRing.attach(name, 4, tuple(shape), np.dtype(dtype))
+            except (FileNotFoundError, OSError):
+                self.counts["images_unavailable"] += 1
+                return None
+        img = np.array(ring.images[counter % ring.slots])        # one copy, then check
+        if not ring.valid(counter):
+            self.counts["images_overwritten"] += 1
+            return None
+        self.counts["images"] += 1
+        return Frame(dev, counter, th, td, "image", img, meta)
+
+    def _release_shm(self) -> None:
+        for r in self._shm.values():
+            r.images = r.counters = None
+        self._shm.clear()
+        # a killed worker leaves its blocks' names: remove them
+        # (names we attached are the worker's; unlink is harmless if already gone)
+
+    # ------------------------------------------------------------ calls
+    def _call(self, name: str, *args, timeout: float = CALL_TIMEOUT_S, **kw):
+        if not self.alive:
+            raise WorkerError(self.fault or "the acquisition worker is not running")
+        cid = next(self._ids)
+        try:
+            self.conn.send(("call", cid, name, args, kw))
+        except (OSError, BrokenPipeError) as exc:
+            raise WorkerError(f"the acquisition worker is gone ({exc})") from None
+        end = time.monotonic() + timeout
+        with self._cv:
+            while cid not in self._replies:
+                left = end - time.monotonic()
+                if left <= 0 or (self._reader is not None and not self._reader.is_alive()):
+                    raise WorkerError(f"no answer from the acquisition worker to {name}")
+                self._cv.wait(min(left, 0.1))
+            res, err = self._replies.pop(cid)
+        if err is not None:
+            etype, text, _tb = err
+            if etype in ("OSError", "FileNotFoundError", "PermissionError",
+                         "IsADirectoryError"):
+                raise OSError(text)
+            if etype in ("ValueError", "InputError"):
+                raise ValueError(text)
+            raise WorkerError(f"{etype}: {text}")
+        return res
+
+    def start(self) -> None:
+        if self.running:
+            return
+        self.open()
+        self._call("start")
+        self._running = True
+
+    def stop(self, abandon: bool = False) -> float:
+        if not self.running:
+            return 0.0
+        t = self._call("stop", abandon)
+        self._running = False
+        self.recording = None
+        self.t_stopped = time.time()
+        self.last_stop_s = t
+        self._refresh_stats()
+        return t
+
+    def _refresh_stats(self) -> None:
+        try:
+            st = self._call("stats", timeout=5.0)
+            self._stats = st.get("acq", self._stats)
+        except WorkerError:
+            pass
+
+    def close(self) -> float:
+        """Stop the worker: it stops the engine (pipelines drop their backlog), closes
+        the recording and the rig; after ``CLOSE_TIMEOUT_S`` it is ended (its recording
+        stays readable).  Returns the engine's stop time in the worker (s)."""
+        if self.proc is None:
+            return 0.0
+        self._closing = True
+        self._running = False
+        if self.proc.is_alive():
+            try:
+                self.conn.send(("close",))
+            except (OSError, BrokenPipeError):
+                pass
+            self.proc.join(CLOSE_TIMEOUT_S)
+            if self.proc.is_alive():
+                self.counts["killed_on_close"] += 1
+                self.proc.terminate()
+                self.proc.join(1.0)
+                self._kill()
+        if self._reader is not None:
+            self._reader.join(1.0)
+        m = self._closed_msg or {}
+        self.last_stop_s = m.get("stop_s", self.last_stop_s)
+        self.recording = None
+        try:
+            self.conn.close()
+        except OSError:
+            pass
+        return float(self.last_stop_s or 0.0)
+
+    def start_recording(self, path, line_every: int = 1, image_every: int = 6) -> str:
+        p = self._call("start_recording", str(path), line_every, image_every)
+        self.recording = p
+        return p
+
+    def stop_recording(self, status: str = "success") -> dict | None:
+        if not self.alive:
+            self.recording = None
+            return None
+        r = self._call("stop_recording", status)
+        self.recording = None
+        return r
+
+    def stats(self) -> dict:
+        return self._stats
+
+    def zero_tilt(self, name: str) -> bool:
+        return bool(self._call("zero_tilt", name))
+
+    def inject(self, device: str, kind: str, n: float = 1) -> bool:
+        return bool(self._call("inject", device, kind, n))
+
+    def set_view(self, devices) -> None:
+        """The devices whose display frames the GUI shows (the visible panel)."""
+        if self.alive:
+            try:
+                self._call("view", list(devices), timeout=5.0)
+            except WorkerError:
+                pass
+
+    def worker_cpu_s(self) -> float:
+        """CPU seconds (user + system) of the worker process so far."""
+        return _proc_cpu_s(self.pid) if self.pid else 0.0
+
+    def twin_cpu_s(self) -> float:
+        """CPU seconds of the simulated twins' own process(es) (sim server)."""
+        return sum(_proc_cpu_s(p) for p in self.twin_pids)
+
+    def describe(self) -> dict[str, Any]:
+        return {"name": self.cfg.name, "path": self.cfg.path, "simulated": self.simulated,
+                "worker_pid": self.pid}
+
+
+def _proc_cpu_s(pid: int) -> float:
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            parts = fh.read().rsplit(")", 1)[1].split()
+        return (int(parts[11]) + int(parts[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return 0.0
