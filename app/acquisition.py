@@ -162,10 +162,12 @@ class Acquisition:
     """Rig + engine + pipelines + optional recording; every result goes to ``post``."""
 
     def __init__(self, rig: str | Path | None = None, post: Post | None = None,
-                 queue_batches: int = 25):
+                 queue_batches: int = 25, coalesce: bool = False):
         self.cfg = load_rig(rig)
         #: pipeline queue length (batches); beyond it batches are dropped and counted
         self.queue_batches = int(queue_batches)
+        #: a pipeline that fell behind takes every waiting batch in one call
+        self.coalesce = bool(coalesce)
         self.rig = Rig(self.cfg)
         self.post = post or (lambda *a, **k: None)
         self.engine = None
@@ -356,7 +358,8 @@ class Acquisition:
         # a short queue: when the machine cannot keep up, whole batches are dropped (and
         # counted) rather than the display falling seconds behind; the raw lines are
         # recorded in full all the same, so a replay recomputes every point
-        eng.subscribe(g, "aligned", own_thread=True, max_batches=self.queue_batches)
+        eng.subscribe(g, "aligned", own_thread=True, max_batches=self.queue_batches,
+                      coalesce=self.coalesce)
         return fp
 
     def _near_pipeline(self, eng):
@@ -402,7 +405,8 @@ class Acquisition:
         # the dispatch thread), so the line boards' many batches never fill its queue
         g = _Abandonable(npl, "near_pipeline")
         self._pipes.append(g)
-        q = QueuedSubscriber(g, "near_pipeline", max_batches=self.queue_batches)
+        q = QueuedSubscriber(g, "near_pipeline", max_batches=self.queue_batches,
+                             coalesce=self.coalesce)
         self._own_queues.append(q)
 
         def near(frames) -> None:

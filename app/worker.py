@@ -55,7 +55,8 @@ DISPLAY_HZ = 30         # display frames (line, image) per device at most
 STATS_S = 0.5           # counters
 READY_TIMEOUT_S = 120.0
 CALL_TIMEOUT_S = 30.0
-CLOSE_TIMEOUT_S = 1.0   # closing the window waits this long, then ends the worker
+CLOSE_TIMEOUT_S = 1.0
+WORKER_QUEUE_BATCHES = 250   # ≈ 5 s of dispatches: the pipelines' queues in the worker   # closing the window waits this long, then ends the worker
 
 
 def _plain_meta(meta) -> dict:
@@ -89,7 +90,11 @@ class _Worker:
         self.conn = conn
         self.send_lock = threading.Lock()
         self.out = _Outbox()
-        self.acq = Acquisition(rig, self.out.post, **options.get("acquisition", {}))
+        # the display is not in this interpreter: a pipeline that falls behind for a
+        # moment catches up (coalesced batches, 5 s of queue) instead of skipping
+        kw = {"queue_batches": WORKER_QUEUE_BATCHES, "coalesce": True}
+        kw.update(options.get("acquisition", {}))
+        self.acq = Acquisition(rig, self.out.post, **kw)
         self.view: set[str] = set()
         self.rings: dict[str, Any] = {}
         self.stop_sending = threading.Event()

@@ -176,13 +176,19 @@ class Aligner:
 class QueuedSubscriber:
     """Runs a slow subscriber (a measurement pipeline) on a thread of its own, fed by a
     bounded queue, so it never delays delivery to the others.  A batch that finds the
-    queue full is dropped and counted (``dropped_batches``, ``dropped_items``)."""
+    queue full is dropped and counted (``dropped_batches``, ``dropped_items``).
 
-    def __init__(self, fn: Callable, name: str, max_batches: int = 1024):
+    ``coalesce``: the batches waiting when the thread comes round are joined into one
+    call (lists concatenated, in order), so a subscriber that fell behind catches up with
+    fewer, larger vectorised calls instead of dropping (``merged`` counts the joins)."""
+
+    def __init__(self, fn: Callable, name: str, max_batches: int = 1024,
+                 coalesce: bool = False):
         self.fn, self.name = fn, name
         self._q: collections.deque = collections.deque()
         self._cv = threading.Condition()
         self.max_batches = max_batches
+        self.coalesce = coalesce
         self.stats: collections.Counter[str] = collections.Counter()
         self._closing = False
         self._thread = threading.Thread(target=self._loop, name=f"sub-{name}", daemon=True)
@@ -204,10 +210,18 @@ class QueuedSubscriber:
                     self._cv.wait()
                 if not self._q:
                     return
-                batch = self._q.popleft()
+                if self.coalesce and len(self._q) > 1:
+                    parts = list(self._q)
+                    self._q.clear()
+                    batch = [x for b in parts for x in b]
+                    n = len(parts)
+                else:
+                    batch, n = self._q.popleft(), 1
             try:
                 self.fn(batch)
-                self.stats["batches"] += 1
+                self.stats["batches"] += n
+                if n > 1:
+                    self.stats["merged"] += n - 1
             except Exception as exc:
                 self.stats["errors"] += 1
                 self.last_error = exc
@@ -265,13 +279,14 @@ class Engine:
 
     # ------------------------------------------------------------------ API
     def subscribe(self, fn: Callable, kind: str = "frames", own_thread: bool = False,
-                  max_batches: int = 1024) -> Callable:
+                  max_batches: int = 1024, coalesce: bool = False) -> Callable:
         """Add a subscriber; ``own_thread`` runs it on a :class:`QueuedSubscriber` (for
         slow work such as the measurement pipelines).  Returns what was registered."""
         if kind not in self._subs:
             raise ValueError(f"subscription kind must be one of {sorted(self._subs)}")
         if own_thread:
-            fn = QueuedSubscriber(fn, getattr(fn, "__name__", type(fn).__name__), max_batches)
+            fn = QueuedSubscriber(fn, getattr(fn, "__name__", type(fn).__name__), max_batches,
+                                  coalesce)
             self._queued.append(fn)
         self._subs[kind].append(fn)
         return fn

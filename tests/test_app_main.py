@@ -71,21 +71,18 @@ def test_closing_the_window_stops_the_engine(qtbot):
     w.show()
     w.start()
     qtbot.waitUntil(lambda: w.dashboard.samples > 0, timeout=15000)
-    assert _engine_threads()
+    assert w.acq.alive and w.acq.running        # the engine runs in the worker process
     # a board that stalls (no frame for its stall_timeout_s, 1 s) shows as "fault" on its
     # panel, then recovers; the twins run in-process or in a sim server process
     panel = w.panels["2R"]
     qtbot.waitUntil(lambda: panel.state == "streaming", timeout=5000)
-    server = getattr(w.acq.rig, "_server", None)
-    if server is not None:
-        server.inject("2R", "stall", 1.6)
-    else:
-        next(t for t in w.acq.rig.twins if getattr(t, "camera", None) == "2R").inject("stall", 1.6)
+    assert w.acq.inject("2R", "stall", 1.6)       # sim server or in-process twin
     qtbot.waitUntil(lambda: panel.state == "fault", timeout=6000)
     qtbot.waitUntil(lambda: panel.state == "streaming", timeout=8000)
     w.close()
     assert w.close_stop_s is not None and w.close_stop_s < 1.0
     assert not w.acq.running and not _engine_threads()
+    assert not w.acq.alive                # the worker process has ended
     assert w.bridge.closed
     n = w.dashboard.samples
     qtbot.wait(200)                       # whatever was still queued is not delivered
@@ -158,17 +155,20 @@ w.start()
 end = time.time() + 60
 while time.time() < end and w.dashboard.samples < 5:
     app.processEvents(QEventLoop.AllEvents, 50)
-rec = w.acq.recording.rec                   # two timed flushes after the data came
-n0 = rec.flush_count
-while time.time() < end and rec.flush_count < n0 + 2:
+t = time.time() + 2.5                       # two timed flushes after the data came
+while time.time() < t:
     app.processEvents(QEventLoop.AllEvents, 50)
-os.kill(os.getpid(), signal.SIGKILL)        # a crash: no close, no end marker
+print(w.acq.pid, flush=True)
+os.kill(os.getpid(), signal.SIGKILL)        # the GUI crashes: no close
 """
 
 
-def test_recording_survives_a_crash(tmp_path):
+def test_recording_survives_a_gui_crash(tmp_path):
+    """The GUI process is killed: its worker sees the pipe end, closes the recording
+    (status aborted, readable) and the rig, and exits."""
     import subprocess
     import sys
+    import time
 
     from core.session import read_session
     path = tmp_path / "crash.h5"
@@ -176,8 +176,15 @@ def test_recording_survives_a_crash(tmp_path):
     r = subprocess.run([sys.executable, "-c", CRASH_CHILD, str(path)], cwd=root,
                        capture_output=True, timeout=120)
     assert r.returncode == -9, r.stderr.decode()[-2000:]
+    pid = int(r.stdout.decode().split()[-1])
+    end = time.time() + 10
+    while time.time() < end and Path(f"/proc/{pid}").exists() and \
+            "zombie" not in Path(f"/proc/{pid}/status").read_text():
+        time.sleep(0.1)
+    assert not Path(f"/proc/{pid}").exists() or \
+        "zombie" in Path(f"/proc/{pid}/status").read_text()
     s = read_session(path, streams="1d")
-    assert not s.complete and s.status == "interrupted"
+    assert s.status in ("aborted", "interrupted")
     assert s.n_samples["results/far_points"] > 0
     assert s.n_samples["streams/tilt_tilt"] > 0
 

@@ -1,0 +1,123 @@
+"""The acquisition worker process (issue 13): it starts, streams to the window, stops
+when the window closes; a killed worker shows as a fault and leaves a readable
+recording; on a reduced-rate rig the pipelines skip nothing and the samples reach the
+GUI thread promptly (the tight figures are in app.measure / docs/benchmarks.md)."""
+
+import json
+import os
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pytestqt")
+
+from app.main import MainWindow  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _skipped(st: dict) -> tuple[int, int]:
+    eng = st.get("engine", {})
+    b = sum(int(v) for k, v in eng.items() if k.startswith("subscriber.")
+            and k.endswith(".dropped_batches"))
+    i = sum(int(v) for k, v in eng.items() if k.startswith("subscriber.")
+            and k.endswith(".dropped_items"))
+    return b, i
+
+
+def test_worker_starts_streams_and_stops_on_close(qtbot):
+    w = MainWindow(worker=True)
+    qtbot.addWidget(w)
+    w.show()
+    assert w.acq.alive and w.acq.pid != os.getpid()
+    w.start()
+    qtbot.waitUntil(lambda: w.dashboard.samples >= 10, timeout=20000)
+    # display frames come only for the panel shown, through the pipe / shared memory
+    w.tabs.setCurrentWidget(w.device_tabs)
+    w.device_tabs.setCurrentWidget(w.panels["area"])
+    qtbot.waitUntil(lambda: w.panels["area"].frame is not None, timeout=10000)
+    img = w.panels["area"].frame.data
+    # the camera's 1280×720 image (far segment: noise, the inner ring is not lit yet)
+    assert img.shape == (720, 1280) and img.dtype == np.uint8 and 5 < img.mean() < 30
+    w.device_tabs.setCurrentWidget(w.panels["1L"])
+    qtbot.waitUntil(lambda: w.panels["1L"].peak_u is not None, timeout=10000)
+    qtbot.waitUntil(lambda: w.acq.stats().get("1L", {}).get("delivered", 0) > 1000,
+                    timeout=10000)
+    pid = w.acq.pid
+    t0 = time.monotonic()
+    w.close()
+    took = time.monotonic() - t0
+    assert not w.acq.alive and not Path(f"/proc/{pid}/status").exists() or \
+        "zombie" in Path(f"/proc/{pid}/status").read_text().lower()
+    assert took < 1.0 + 0.5, took       # 1 s for the worker, then it is ended
+    assert w.close_stop_s is not None and w.close_stop_s < 1.0
+    n = w.dashboard.samples
+    qtbot.wait(200)
+    assert w.dashboard.samples == n
+
+
+def test_killed_worker_is_a_fault_and_the_recording_stays_readable(qtbot, tmp_path):
+    from core.session import read_session
+    w = MainWindow(worker=True)
+    qtbot.addWidget(w)
+    w.show()
+    try:
+        path = tmp_path / "killed.h5"
+        w.record_path.setText(str(path))
+        w.line_every.setValue(50)
+        w.record_box.setChecked(True)
+        w.start()
+        qtbot.waitUntil(lambda: w.dashboard.samples >= 5, timeout=20000)
+        qtbot.wait(2500)                         # two of the recorder's timed flushes
+        os.kill(w.acq.pid, signal.SIGKILL)
+        qtbot.waitUntil(lambda: w.worker_fault is not None, timeout=5000)
+        assert "died" in w.worker_fault and "-9" in w.worker_fault
+        assert "FAULT" in w.status.text() and "readable" in w.status.text()
+        assert all(p.state == "fault" for p in w.panels.values())
+        assert w.act_start.isEnabled() and not w.act_stop.isEnabled()
+        assert "FAULT" in w.events.toPlainText()
+        s = read_session(path, streams="1d")
+        assert not s.complete and s.status == "interrupted"
+        assert s.n_samples["results/far_points"] > 0 and s.n_samples["streams/tilt_tilt"] > 0
+        # Start brings up a new worker
+        w.record_box.setChecked(False)
+        w.start()
+        n0 = w.dashboard.samples
+        qtbot.waitUntil(lambda: w.dashboard.samples > n0, timeout=30000)
+        assert w.worker_fault is None and w.acq.alive
+    finally:
+        w.close()
+
+
+def test_reduced_rate_rig_skips_nothing(qtbot, tmp_path):
+    rig = json.loads((ROOT / "resources" / "rig_simulated.json").read_text())
+    for d in rig["devices"].values():
+        if d["type"] == "linecam":
+            d["line_rate_hz"] = 250
+        if d["type"] == "areacam":
+            d["fps"] = 15
+    p = tmp_path / "rig_reduced.json"
+    p.write_text(json.dumps(rig))
+    w = MainWindow(str(p), worker=True)
+    qtbot.addWidget(w)
+    w.show()
+    lag = []
+    w.bridge.on("sample", lambda s: lag.extend(time.time() - np.asarray(s["t"], float)))
+    try:
+        w.start()
+        qtbot.waitUntil(lambda: w.dashboard.samples >= 5, timeout=20000)
+        qtbot.wait(8000)
+        w._poll_stats()
+        st = w.acq.stats()
+        assert _skipped(st) == (0, 0), st.get("engine")
+        segs = {k for k, t in w.dashboard.last_seen.items() if np.isfinite(t)}
+        assert segs == {"far"}                      # the default rig starts at 30 s (far)
+        a = np.array(lag)
+        assert len(a) >= 15          # a far sample needs the whole ring in one batch
+        # generous: the machine is shared; app.measure has the real figures
+        assert np.median(a) < 1.0 and np.percentile(a, 90) < 3.0, np.percentile(a, [50, 90])
+    finally:
+        w.close()
