@@ -114,7 +114,14 @@ def main(argv=None) -> int:
     if args.record:
         w.record_path.setText(args.record)
         w.record_box.setChecked(True)
+    from app.worker import _proc_cpu_s
+    if hasattr(w.acq, "twin_cpu_s"):
+        twin_cpu = w.acq.twin_cpu_s
+    else:
+        srv = getattr(w.acq.rig, "_server", None)
+        twin_cpu = (lambda: _proc_cpu_s(srv.proc.pid)) if srv is not None else (lambda: 0.0)
     cpu0 = _cpu_s()
+    tcpu0 = twin_cpu()
     wcpu0 = w.acq.worker_cpu_s() if hasattr(w.acq, "worker_cpu_s") else None
     t0 = time.time()
     w.start()
@@ -127,6 +134,7 @@ def main(argv=None) -> int:
     run_s = time.time() - t0
     tick.stop()
     cpu = _cpu_s() - cpu0
+    tcpu = twin_cpu() - tcpu0
     wcpu = (w.acq.worker_cpu_s() - wcpu0) if wcpu0 is not None else None
     w._poll_stats()
     st = w.acq.stats()
@@ -151,7 +159,9 @@ def main(argv=None) -> int:
     print(f"pipeline batches skipped: {skipped_b} ({skipped_i} items)")
     print(f"CPU: GUI process {cpu:.1f} s ({100 * cpu / run_s:.0f} % of one core)"
           + ("" if wcpu is None else
-             f", worker process {wcpu:.1f} s ({100 * wcpu / run_s:.0f} % of one core)"))
+             f", worker process {wcpu:.1f} s ({100 * wcpu / run_s:.0f} % of one core)")
+          + (f", twins' process {tcpu:.1f} s ({100 * tcpu / run_s:.0f} % of one core)"
+             if tcpu > 0 else ""))
     print(w.status.text())
     print("bridge:", dict(w.bridge.stats))
     t1 = time.time()

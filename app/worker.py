@@ -129,7 +129,7 @@ class _Worker:
                 if now >= next_display:
                     next_display = now + 1.0 / DISPLAY_HZ
                     frames, self.out.latest = list(self.out.latest.items()), {}
-            for (kind, key), f in frames:
+            for (kind, _key), f in frames:
                 if f.device not in self.view or self._last_shown.get(f.device) == f.counter:
                     continue
                 self._last_shown[f.device] = f.counter
@@ -228,8 +228,9 @@ def worker_main(conn, rig, options: dict) -> None:
     except BaseException as exc:
         try:
             conn.send(("failed", f"{type(exc).__name__}: {exc}", traceback.format_exc()))
-        finally:
-            return
+        except OSError:
+            pass
+        return
     w.run(profile)
 
 

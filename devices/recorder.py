@@ -9,6 +9,10 @@ host's, ``frame`` the device counter):
 * ``tilt_<name>``: ``pitch``, ``roll`` in rad (the sensor's X and Y, after zeroing);
 * ``image_<name>``: ``image`` (uint8, every ``image_every``-th frame only).
 
+Thinned streams (``line_every``, ``image_every`` > 1) keep the frames whose counter is a
+multiple of K and carry the group attribute ``record_every`` = K, so ``posemeter
+report`` shows them as thinned with the real losses only.
+
 The dispatch thread only builds the column arrays and puts them on a queue
 bounded in bytes (``max_bytes``, 512 MB); a writer thread of the sink hands them to the recorder (whose appends and
 flushes may block on the disk).  So a slow disk never stalls delivery to the
@@ -48,7 +52,8 @@ class SessionSink:
                                         daemon=True)
         self._thread.start()
 
-    def append(self, section: str, group: str, cols: dict, units: dict | None = None) -> None:
+    def append(self, section: str, group: str, cols: dict, units: dict | None = None,
+               every: int | None = None) -> None:
         n = len(next(iter(cols.values())))
         size = sum(np.asarray(v).nbytes for v in cols.values())
         with self._lock:
@@ -56,7 +61,7 @@ class SessionSink:
                 self.stats["dropped_rows"] += n
                 return
             self._bytes += size
-        self._q.put((section, group, cols, units, size))
+        self._q.put((section, group, cols, units, size, every))
         self.stats["queued_rows"] += n
 
     def _write_loop(self) -> None:
@@ -64,11 +69,14 @@ class SessionSink:
             item = self._q.get()
             if item is None:
                 return
-            section, group, cols, units, size = item
+            section, group, cols, units, size, every = item
             with self._lock:
                 self._bytes -= size
             try:
-                self.rec.append(section, group, cols, units=units)
+                if every is not None and every > 1:
+                    self.rec.append(section, group, cols, units=units, record_every=every)
+                else:
+                    self.rec.append(section, group, cols, units=units)
                 key = f"{section}/{group}"
                 self.rows[key] = self.rows.get(key, 0) + len(next(iter(cols.values())))
             except Exception as exc:  # the file is broken: keep draining, report at close
@@ -82,8 +90,15 @@ class SessionSink:
     def __call__(self, frames: list[Frame]) -> None:
         kind = frames[0].kind
         name = frames[0].device
+        every = None
         if kind == "line":
-            fs = frames[:: self.line_every] if self.line_every > 1 else frames
+            # thinned by counter (every K-th device frame), so that the recorded counters
+            # step by exactly K and a report tells thinning from loss
+            fs = [f for f in frames if f.counter % self.line_every == 0] \
+                if self.line_every > 1 else frames
+            if not fs:
+                return
+            every = self.line_every
             cols = {"t": [f.t_device for f in fs], "host_time": [f.t_host for f in fs],
                     "frame": np.array([f.counter for f in fs], np.int64),
                     "strobe": np.array([-1 if f.meta.get("strobe") is None else f.meta["strobe"]
@@ -117,6 +132,7 @@ class SessionSink:
                                                                      np.int64),
                     "image": np.stack([f.data for f in fs])}
             group = f"image_{name}"
+            every = self.image_every
         else:
             return
-        self.append("streams", group, cols, _UNITS)
+        self.append("streams", group, cols, _UNITS, every)

@@ -52,6 +52,8 @@ class Session:
     n_samples: dict[str, int]         # "section/group" -> rows
     stream_shapes: dict[str, tuple] = field(default_factory=dict)  # "streams/g/name" -> shape
     descriptions: dict[str, str] = field(default_factory=dict)     # "section/group" -> text
+    #: "streams/g" -> K for thinned streams (every K-th device frame recorded)
+    record_every: dict[str, int] = field(default_factory=dict)
 
     @property
     def complete(self) -> bool:
@@ -111,7 +113,7 @@ def _verify(ds: h5py.Dataset) -> None:
 
 def _read_series(entry: h5py.Group, section: str, path: str, load, complete: bool,
                  units: dict, n_samples: dict, shapes: dict, verify: bool,
-                 descriptions: dict) -> Series:
+                 descriptions: dict, record_every: dict | None = None) -> Series:
     out: Series = {}
     if section not in entry:
         return out
@@ -153,6 +155,9 @@ def _read_series(entry: h5py.Group, section: str, path: str, load, complete: boo
         d = g.attrs.get("description")
         if d is not None:
             descriptions[f"{section}/{gname}"] = d.decode() if isinstance(d, bytes) else str(d)
+        k = g.attrs.get("record_every")
+        if record_every is not None and k is not None and int(k) > 1:
+            record_every[f"{section}/{gname}"] = int(k)
     return out
 
 
@@ -244,9 +249,11 @@ def _read(f: h5py.File, path: str, load_streams: bool, verify: bool) -> Session:
     n_samples: dict[str, int] = {}
     shapes: dict[str, tuple] = {}
     descriptions: dict[str, str] = {}
+    every: dict[str, int] = {}
     series = {s: _read_series(e, s, path, load_streams if s == "streams" else True, complete,
                               units,
-                              n_samples, shapes, verify, descriptions) for s in L.SERIES_SECTIONS}
+                              n_samples, shapes, verify, descriptions, every)
+              for s in L.SERIES_SECTIONS}
     statistics = _json(e, "statistics", path, required=False) if "statistics" in e else {}
     return Session(
         path=path, format_version=version, uuid=_text(e, "uuid", path), kind=_text(e, "kind", path),
@@ -256,4 +263,4 @@ def _read(f: h5py.File, path: str, load_streams: bool, verify: bool) -> Session:
         reference=series["reference"], residuals=series["residuals"], statistics=statistics,
         provenance=provenance, units=units, n_samples=n_samples,
         stream_shapes={k: v for k, v in shapes.items() if k.startswith("streams/")},
-        descriptions=descriptions)
+        descriptions=descriptions, record_every=every)

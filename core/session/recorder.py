@@ -217,13 +217,18 @@ class SessionRecorder:
 
     # ------------------------------------------------------------------ series
     def append(self, section: str, group: str, columns: Mapping[str, Any],
-               units: Mapping[str, str] | None = None, description: str | None = None) -> None:
+               units: Mapping[str, str] | None = None, description: str | None = None,
+               record_every: int | None = None) -> None:
         """Queue rows for ``section/group`` (all columns the same length; first axis = samples).
 
         The first append to a group creates its datasets (so later appends must give
         the same columns with the same trailing shapes).  Rows reach the disk at the
         next flush.  ``description`` (first append only): one line saying what the
         group is ("turntable read-out, table → body"), shown by viewers and reports.
+        ``record_every`` (first append only, streams): only every K-th device frame is
+        recorded (frames whose counter is a multiple of K) — a thinned stream, whose
+        counter steps of K are by design, not losses (the group attribute
+        ``record_every``; ``posemeter report`` says "thinned").
         """
         self._raise_background_error()
         if self._closed:
@@ -243,6 +248,8 @@ class SessionRecorder:
                 self._create_group(section, str(group), cols, units)
                 if description:
                     self._entry[section][str(group)].attrs["description"] = str(description)
+                if record_every is not None and int(record_every) > 1:
+                    self._entry[section][str(group)].attrs["record_every"] = int(record_every)
             spec = self._columns[key]
             if set(spec) != set(cols):
                 raise ValueError(f"{section}/{group} was created with columns {sorted(spec)}, "

@@ -142,7 +142,8 @@ def stream_rows(s: Session) -> list[dict]:
         row = {"group": g, "rows": n, "columns": ", ".join(
             f"{c}{'' if len(sh) == 1 else '[' + '×'.join(map(str, sh[1:])) + ']'}"
             f" ({s.unit('streams', g, c) or '-'})" for c, sh in shapes.items()),
-            "span_s": float("nan"), "rate_hz": float("nan"), "missing_frames": None}
+            "span_s": float("nan"), "rate_hz": float("nan"), "missing_frames": None,
+            "every": int(getattr(s, "record_every", {}).get(key, 1))}
         t = cols.get("t")
         if t is not None and n > 1 and np.issubdtype(t.dtype, np.number):
             span = float(np.nanmax(t) - np.nanmin(t))
@@ -151,7 +152,11 @@ def stream_rows(s: Session) -> list[dict]:
         fr = cols.get("frame")
         if fr is not None and n > 1 and np.issubdtype(fr.dtype, np.integer):
             d = np.diff(fr.astype(np.int64))
-            row["missing_frames"] = int(np.sum(d[d > 1] - 1))
+            k = row["every"]
+            # a thinned stream keeps the frames whose counter is a multiple of k: steps of
+            # k are by design; a longer step lost (step // k − 1) frames it would have kept
+            row["missing_frames"] = int(np.sum(d[d > 1] - 1)) if k == 1 else \
+                int(np.sum(d[d > k] // k - 1))
             if row["span_s"] > 0:    # the device's frame rate, whatever was lost
                 row["rate_hz"] = float(fr[-1] - fr[0]) / row["span_s"]
         out.append(row)
@@ -296,6 +301,9 @@ def summary_text(s: Session, model: ReportModel | None = None) -> str:
         out.append("-" * 11)
         for r in streams:
             extra = "" if r["missing_frames"] is None else f", {r['missing_frames']} frames missing"
+            if r["every"] > 1 and r["missing_frames"] is not None:
+                extra = (f", thinned: every {r['every']}th frame recorded, "
+                         f"{r['missing_frames']} of those missing")
             rate = "" if not np.isfinite(r["rate_hz"]) else f", {r['rate_hz']:.6g} Hz over " \
                                                              f"{r['span_s']:.3f} s"
             out.append(f"streams/{r['group']}: {r['rows']} rows{rate}{extra}")
@@ -779,7 +787,9 @@ def html_report(s: Session, model: ReportModel | None = None,
                      "<th class=l>columns (units)</th></tr>" + "".join(
                          f"<tr><td class=l>{_esc(r['group'])}</td><td>{r['rows']}</td>"
                          f"<td>{_f(r['rate_hz'], 2)}</td><td>{_f(r['span_s'], 3)}</td>"
-                         f"<td>{'—' if r['missing_frames'] is None else r['missing_frames']}</td>"
+                         f"<td>{'—' if r['missing_frames'] is None else r['missing_frames']}"
+                         f"{'' if r['every'] == 1 else ' (thinned: every ' + str(r['every']) + 'th)'}"
+                         "</td>"
                          f"<td class=l>{_esc(r['columns'])}</td></tr>" for r in streams)
                      + "</table>")
     if s.descriptions:

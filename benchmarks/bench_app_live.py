@@ -1,0 +1,122 @@
+"""The live path of the application: ``python -m app.measure`` on the simulated rigs.
+
+    python benchmarks/run.py app_live      # POSEMETER_APP_BENCH_S sets the run length (20 s)
+
+Runs ``python -m app.measure RIG --seconds S`` (offscreen window, Start, S seconds)
+on the default System B rig with the acquisition in the GUI process (``--inprocess``,
+the application before issue 13) and in the worker process (now), then the near rig
+and — when the window opens it — the System A rig, each in the worker.  Reports the
+measure line (skipped batches, latency device time → painted, display fps, GUI stalls)
+with the CPU of the GUI process, the worker and the twins' own process, and the
+machine's load average: the machine is shared, so the load says how much of the CPU
+the application had.  Then a short profiled run of each (``--profile``): the top
+entries by own time.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+LINE = re.compile(r"measure: skipped (\d+), latency median (\S+) ms, p99 (\S+) ms, "
+                  r"display (\S+) fps, stalls (\d+)")
+
+
+def _measure(args: list[str], seconds: float) -> dict:
+    env = {**os.environ, "QT_QPA_PLATFORM": "offscreen", "PYTHONPATH": str(ROOT)}
+    r = subprocess.run([sys.executable, "-m", "app.measure", *args, "--seconds", str(seconds)],
+                       cwd=ROOT, capture_output=True, text=True, timeout=900, env=env)
+    out = r.stdout
+    m = LINE.search(out)
+    if r.returncode != 0 or m is None:
+        return {"error": (r.stderr or out).strip().splitlines()[-1:] or ["no output"]}
+    d = {"skipped": int(m.group(1)), "median": m.group(2), "p99": m.group(3),
+         "fps": m.group(4), "stalls": int(m.group(5)), "out": out}
+    cpu = re.search(r"CPU: GUI process (\S+) s \((\d+) %[^,]*(?:, worker process (\S+) s "
+                    r"\((\d+) %[^,]*)?(?:, twins' process (\S+) s \((\d+) %)?", out)
+    d["cpu"] = cpu.groups() if cpu else ()
+    load = re.search(r"load average \(1/5/15 min\): (.*)", out)
+    d["load"] = load.group(1) if load else ""
+    sk = re.search(r"pipeline batches skipped: \d+ \((\d+) items\)", out)
+    d["items"] = sk.group(1) if sk else "?"
+    return d
+
+
+def _profile_top(text: str, n: int = 10) -> list[str]:
+    """The first ``n`` rows of a printed pstats table."""
+    rows, on = [], False
+    for line in text.splitlines():
+        if line.strip().startswith("ncalls"):
+            on = True
+            continue
+        if on:
+            if not line.strip():
+                break
+            rows.append(line.rstrip())
+            if len(rows) == n:
+                break
+    return rows
+
+
+def run() -> str:
+    seconds = float(os.environ.get("POSEMETER_APP_BENCH_S", "20"))
+    rigs = [("default System B rig, in the GUI process (before)", ["--inprocess"]),
+            ("default System B rig, worker process", []),
+            ("near rig (`app_rig_near.json`), in the GUI process (before)",
+             ["resources/app_rig_near.json", "--inprocess"]),
+            ("near rig (`app_rig_near.json`), worker process",
+             ["resources/app_rig_near.json"]),
+            ("System A rig (`rig_system_a.json`), worker process",
+             ["resources/rig_system_a.json"])]
+    rows = []
+    for name, args in rigs:
+        d = _measure(args, seconds)
+        rows.append((name, args, d))
+    lines = [f"## Live path: `python -m app.measure`, {seconds:g} s per run",
+             "",
+             "Offscreen window, Start, then the whole run measured. Latency: device time "
+             "stamp of every dashboard sample → the paint of the position plot that first "
+             "showed it. Display: paints of that plot per second. Stalls: GUI event-loop "
+             "stalls over 50 ms. Skipped: pipeline batches dropped (items in them). CPU: "
+             "seconds of CPU per wall second (% of one core). The machine has 2 cores and "
+             "is shared: the load average (1 min, start → end) says how much of them the "
+             "run had.",
+             "",
+             "| run | skipped (items) | latency median / p99 (ms) | display fps | stalls > 50 ms "
+             "| CPU GUI / worker / twins' process | load avg |",
+             "|---|---:|---:|---:|---:|---|---|"]
+    for name, _args, d in rows:
+        if "error" in d:
+            lines.append(f"| {name} | — | failed: {' '.join(d['error'])[:120]} | | | | |")
+            continue
+        c = list(d["cpu"]) + [None] * 6
+        cpu = f"{c[1]} %" + (f" / {c[3]} %" if c[3] else " / —") + \
+            (f" / {c[5]} %" if c[5] else " / —")
+        lines.append(f"| {name} | {d['skipped']} ({d['items']}) | {d['median']} / {d['p99']} | "
+                     f"{d['fps']} | {d['stalls']} | {cpu} | {d['load']} |")
+    lines += ["", "The measure lines:", "", "```"]
+    for _n, _a, d in rows:
+        if "error" not in d:
+            lines.append(d["out"].strip().splitlines()[-1])
+    lines += ["```", ""]
+    # ------------------------------------------------------------ profiles
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, args in (("in the GUI process (before)", ["--inprocess"]),
+                           ("worker process", [])):
+            prof = str(Path(tmp) / "p.prof")
+            d = _measure(args + ["--profile", prof, "--top", "12"], min(seconds, 12.0))
+            if "error" in d:
+                continue
+            parts = d["out"].split("profile, ")
+            for part in parts[1:]:
+                title = part.splitlines()[0].rstrip(":")
+                top = _profile_top(part, 12)
+                lines += [f"### Profile, default rig {name}: {title} (cProfile on every thread, "
+                          "top 12 by own time; wall time, so waits and GIL contention count)",
+                          "", "```", *top, "```", ""]
+    return "\n".join(lines)
