@@ -9,9 +9,12 @@ Threads cannot fix that; a second interpreter can.  The worker runs
 recorder); the GUI process keeps a :class:`WorkerAcquisition`, which has the same
 methods, so :class:`app.main.MainWindow` and its widgets do not change.
 
-Transport (plain ``multiprocessing``, ``spawn`` context — a fork of a process that
-runs Qt and threads is unsafe; pyqtgraph's ``multiprocess`` module proxies objects
-call by call, which is the chatty pattern we want to avoid):
+Transport (a child process ``python -m app.worker`` with a socket pair wrapped as a
+``multiprocessing.connection.Connection``, and ``multiprocessing.shared_memory``; not a
+fork — forking a process that runs Qt and threads is unsafe — and not
+``multiprocessing.Process(spawn)``, which re-runs the parent's ``__main__`` in the child;
+pyqtgraph's ``multiprocess`` module proxies objects call by call, which is the chatty
+pattern we want to avoid):
 
 * **one duplex pipe**.  GUI → worker: calls (``start``, ``stop``, ``start_recording``
   …), answered by a reply.  Worker → GUI: every ``SEND_S`` (10 ms) one pickled list of
@@ -39,13 +42,15 @@ recording and the rig itself.
 from __future__ import annotations
 
 import itertools
-import multiprocessing as mp
+import json
 import os
+import socket
+import subprocess
+import sys
 import threading
 import time
 import traceback
 from collections import Counter
-from dataclasses import dataclass
 from typing import Any, Callable
 
 import numpy as np
@@ -120,6 +125,7 @@ class _Worker:
                 ring.name, img.shape, img.dtype.str)
 
     def _sender(self) -> None:
+        from devices.base import Frame
         next_display = next_stats = 0.0
         while not self.stop_sending.wait(SEND_S):
             now = time.monotonic()
@@ -129,7 +135,10 @@ class _Worker:
                 if now >= next_display:
                     next_display = now + 1.0 / DISPLAY_HZ
                     frames, self.out.latest = list(self.out.latest.items()), {}
-            for (kind, _key), f in frames:
+            for (kind, key), f in frames:
+                if not isinstance(f, Frame):     # another display-only payload: newest one
+                    items.append(("latest", (kind, key, f)))
+                    continue
                 if f.device not in self.view or self._last_shown.get(f.device) == f.counter:
                     continue
                 self._last_shown[f.device] = f.counter
@@ -173,6 +182,12 @@ class _Worker:
             return acq.zero_tilt(*args)
         if name == "inject":
             return acq.inject(*args)
+        if name == "configure":
+            d = acq.devices.get(args[0])
+            if d is None:
+                raise ValueError(f"no device {args[0]!r} on this rig")
+            d.configure(**args[1])
+            return d.params.as_dict() if hasattr(d.params, "as_dict") else dict(d.params)
         if name == "view":
             self.view = set(args[0])
             return None
@@ -239,15 +254,98 @@ def _twin_pids(acq) -> list[int]:
     return [srv.proc.pid] if srv is not None else []
 
 
-# ====================================================================== GUI side
-@dataclass(frozen=True)
-class DeviceInfo:
-    """What the GUI knows of a device that lives in the worker."""
+class _Proc:
+    """The worker as a child process: ``python -m app.worker FD OPTIONS`` with one end of
+    a socket pair as its pipe (``multiprocessing.connection.Connection``: pickled
+    messages).  Not ``multiprocessing.Process``: its ``spawn`` start re-runs the parent's
+    ``__main__`` module in the child, which a script that opens the window without a
+    ``__main__`` guard cannot survive."""
 
-    name: str
-    KIND: str
-    type: str
-    sim: bool
+    def __init__(self, popen: subprocess.Popen):
+        self.popen = popen
+        self.pid = popen.pid
+
+    @classmethod
+    def spawn(cls, rig, options: dict):
+        from multiprocessing.connection import Connection
+        a, b = socket.socketpair()
+        root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+        env = dict(os.environ)
+        env["PYTHONPATH"] = os.pathsep.join([root] + [p for p in env.get(
+            "PYTHONPATH", "").split(os.pathsep) if p])
+        try:
+            popen = subprocess.Popen(
+                [sys.executable, "-m", "app.worker", str(b.fileno()),
+                 json.dumps({"rig": rig, "options": options})],
+                pass_fds=(b.fileno(),), env=env, stdin=subprocess.DEVNULL)
+        finally:
+            b.close()                 # the child's end: its death must end our recv
+        return cls(popen), Connection(a.detach())
+
+    def is_alive(self) -> bool:
+        return self.popen.poll() is None
+
+    def join(self, timeout: float | None = None) -> None:
+        try:
+            self.popen.wait(timeout)
+        except subprocess.TimeoutExpired:
+            pass
+
+    @property
+    def exitcode(self) -> int | None:
+        return self.popen.poll()
+
+    def kill(self) -> None:
+        if self.is_alive():
+            self.popen.kill()
+
+    def terminate(self) -> None:
+        if self.is_alive():
+            self.popen.terminate()
+
+
+def _child_main(argv: list[str]) -> int:
+    from multiprocessing.connection import Connection
+    conn = Connection(int(argv[0]))
+    arg = json.loads(argv[1])
+    worker_main(conn, arg["rig"], arg["options"])
+    return 0
+
+
+# ====================================================================== GUI side
+class DeviceInfo:
+    """What the GUI knows of a device that lives in the worker: name, ``KIND``, rig
+    ``type``, ``sim``, ``params`` (the rig file's values over the driver's defaults) and
+    ``configure(**changes)``, forwarded to the device in the worker."""
+
+    def __init__(self, spec, owner: "WorkerAcquisition | None" = None):
+        self.name, self.type, self.sim = spec.name, spec.type, spec.sim
+        self.KIND = _kind_of(spec)
+        self.params = _params_of(spec)
+        self._owner = owner
+
+    def configure(self, **changes) -> None:
+        if self._owner is None:
+            raise WorkerError("no acquisition worker")
+        self.params.update(self._owner._call("configure", self.name, changes))
+
+    def __repr__(self) -> str:
+        return f"DeviceInfo({self.name!r}, {self.KIND!r})"
+
+
+def _params_of(spec) -> dict:
+    from devices.rigconfig import DRIVERS
+    vals = {k: v for k, v in spec.params.items() if k not in ("url", "source")}
+    try:
+        from devices.params import Params
+        cls = DRIVERS[spec.type]
+        if spec.sim and spec.type == "areacam":
+            from devices.areacam import SimAreaCamera as cls
+        elif spec.sim and spec.type == "wallcam":
+            from devices.wallcam import SimWallCamera as cls
+        return Params(cls.PARAMS, vals, where=spec.name).as_dict()
+    except Exception:
+        return dict(vals)
 
 
 def _kind_of(spec) -> str:
@@ -262,9 +360,25 @@ def _kind_of(spec) -> str:
 
 
 class _RigView:
-    def __init__(self, cfg):
+    """The rig as the GUI process sees it: device descriptions, and the simulated scene
+    (built on first use, for static overlays such as feature marks; the twins that
+    render it run in the worker)."""
+
+    def __init__(self, cfg, owner=None):
         self.cfg = cfg
-        self.devices = [DeviceInfo(s.name, _kind_of(s), s.type, s.sim) for s in cfg.devices]
+        self.devices = [DeviceInfo(s, owner) for s in cfg.devices]
+        self._scene = None
+
+    @property
+    def scene(self):
+        if self._scene is None:
+            from devices.scene_core import make_scene
+            sim = self.cfg.simulation
+            extra = {"hold_s": float(sim.get("hold_s", 0.0))} if sim.get("scene") == "beams" \
+                else {}
+            self._scene = make_scene(sim.get("scene", "simple"), seed=int(sim.get("seed", 0)),
+                                     t0=time.time() - float(sim.get("start_s", 0.0)), **extra)
+        return self._scene
 
 
 class WorkerError(RuntimeError):
@@ -280,7 +394,7 @@ class WorkerAcquisition:
         from devices.rigconfig import load_rig
         self.rig_arg = None if rig is None else str(rig)
         self.cfg = load_rig(rig)                 # a bad rig file fails here, in the GUI
-        self.rig = _RigView(self.cfg)
+        self.rig = _RigView(self.cfg, self)
         self.post = post or (lambda *a, **k: None)
         self.options = dict(options or {})
         self.proc = None
@@ -323,12 +437,7 @@ class WorkerAcquisition:
     def open(self) -> "WorkerAcquisition":
         if self.alive:
             return self
-        ctx = mp.get_context("spawn")
-        parent, child = ctx.Pipe(duplex=True)
-        self.proc = ctx.Process(target=worker_main, args=(child, self.rig_arg, self.options),
-                                name="posemeter-acquisition", daemon=True)
-        self.proc.start()
-        child.close()                       # so that the worker's death ends our recv
+        self.proc, parent = _Proc.spawn(self.rig_arg, self.options)
         self.conn = parent
         self.fault = None
         self._closing = False
@@ -410,6 +519,10 @@ class WorkerAcquisition:
             f = self._read_image(payload)
             if f is not None:
                 self.post("image", f, key=f.device, latest=True)
+            return
+        if kind == "latest":
+            k, key, p = payload
+            self.post(k, p, key=key, latest=True)
             return
         self.post(kind, payload)
 
@@ -570,3 +683,7 @@ def _proc_cpu_s(pid: int) -> float:
         return (int(parts[11]) + int(parts[12])) / os.sysconf("SC_CLK_TCK")
     except (OSError, IndexError, ValueError):
         return 0.0
+
+
+if __name__ == "__main__":
+    raise SystemExit(_child_main(sys.argv[1:]))

@@ -63,6 +63,56 @@ def _profile_top(text: str, n: int = 10) -> list[str]:
     return rows
 
 
+def _acquire_peaks(seconds: float) -> dict:
+    """Headless ``posemeter acquire`` with the four boards at 10 kHz in peak mode."""
+    import json
+    rig = json.loads((ROOT / "resources" / "rig_simulated.json").read_text())
+    for d in rig["devices"].values():
+        if d["type"] == "linecam":
+            d["mode"], d["line_rate_hz"] = "peaks", 10000
+    with tempfile.TemporaryDirectory() as tmp:
+        p = Path(tmp) / "rig_peaks.json"
+        p.write_text(json.dumps(rig))
+        load0 = " ".join(f"{x:.2f}" for x in os.getloadavg())
+        env = {**os.environ, "PYTHONPATH": str(ROOT)}
+        r = subprocess.run([sys.executable, "-m", "app.cli", "acquire", str(p), "--seconds",
+                            str(seconds), "-o", str(Path(tmp) / "out")], cwd=ROOT,
+                           capture_output=True, text=True, timeout=900, env=env)
+        if r.returncode != 0:
+            return {"error": r.stderr.strip().splitlines()[-1:]}
+        a = json.loads((Path(tmp) / "out" / "acquisition.json").read_text())
+        rep = subprocess.run([sys.executable, "-m", "app.cli", "report",
+                              str(Path(tmp) / "out" / "session.h5")], cwd=ROOT,
+                             capture_output=True, text=True, timeout=300, env=env).stdout
+    a["_load"] = (load0, " ".join(f"{x:.2f}" for x in os.getloadavg()))
+    a["_report_streams"] = [ln for ln in rep.splitlines() if ln.startswith("streams/")]
+    return a
+
+
+def _peaks_section(a: dict, seconds: float) -> list[str]:
+    if "error" in a:
+        return [f"Headless peak mode failed: {' '.join(a['error'])}", ""]
+    dev = a["devices"]
+    boards = [n for n in ("1L", "1R", "2L", "2R") if n in dev]
+    eng = dev.get("engine", {})
+    drop = sum(int(v) for k, v in eng.items() if k.endswith(".dropped_items"))
+    lines = [f"### Headless `posemeter acquire`, 4 boards × 10 kHz in peak mode, {seconds:g} s",
+             "", "| device | delivered | missing | ring dropped |", "|---|---:|---:|---:|"]
+    for n in boards + [k for k in ("tilt", "area") if k in dev]:
+        c = dev[n]
+        lines.append(f"| {n} | {c.get('delivered', 0)} | {c.get('missing', 0)} | "
+                     f"{c.get('ring_dropped', 0)} |")
+    lat = a.get("latency", {})
+    far = a.get("far") or {}
+    lines += ["", f"Far pipeline: {far.get('sets', 0)} aligned sets, {far.get('located', 0)} "
+              f"located, items dropped {drop}. Frame latency device → subscriber: median "
+              f"{lat.get('median_ms', float('nan')):.1f} ms, p99 "
+              f"{lat.get('p99_ms', float('nan')):.1f} ms. Load average {a['_load'][0]} → "
+              f"{a['_load'][1]}. `posemeter report` on the session (the camera's images are "
+              "thinned by design, every 6th):", "", "```", *a["_report_streams"], "```", ""]
+    return lines
+
+
 def run() -> str:
     seconds = float(os.environ.get("POSEMETER_APP_BENCH_S", "20"))
     rigs = [("default System B rig, in the GUI process (before)", ["--inprocess"]),
@@ -104,6 +154,7 @@ def run() -> str:
         if "error" not in d:
             lines.append(d["out"].strip().splitlines()[-1])
     lines += ["```", ""]
+    lines += _peaks_section(_acquire_peaks(seconds), seconds)
     # ------------------------------------------------------------ profiles
     with tempfile.TemporaryDirectory() as tmp:
         for name, args in (("in the GUI process (before)", ["--inprocess"]),
