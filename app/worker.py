@@ -502,6 +502,7 @@ class WorkerAcquisition:
             self.t_stopped = time.time()
             self.post("worker", {"state": "dead", "exitcode": code, "message": self.fault,
                                  "recording": rec})
+            self._release_shm(unlink=True)
         self._release_shm()
 
     def _dispatch(self, kind: str, payload) -> None:
@@ -544,12 +545,17 @@ class WorkerAcquisition:
         self.counts["images"] += 1
         return Frame(dev, counter, th, td, "image", img, meta)
 
-    def _release_shm(self) -> None:
-        for r in self._shm.values():
+    def _release_shm(self, unlink: bool = False) -> None:
+        """Forget the worker's image blocks; ``unlink`` (the worker died and cannot):
+        remove their names too."""
+        for name, r in self._shm.items():
             r.images = r.counters = None
+            if unlink:
+                try:
+                    os.unlink(f"/dev/shm/{name.lstrip('/')}")
+                except OSError:
+                    pass
         self._shm.clear()
-        # a killed worker leaves its blocks' names: remove them
-        # (names we attached are the worker's; unlink is harmless if already gone)
 
     # ------------------------------------------------------------ calls
     def _call(self, name: str, *args, timeout: float = CALL_TIMEOUT_S, **kw):
