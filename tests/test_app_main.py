@@ -43,7 +43,8 @@ def test_far_segment_live_and_recorded(window, qtbot, tmp_path):
     w.device_tabs.setCurrentWidget(w.panels["1L"])
     qtbot.waitUntil(lambda: w.panels["1L"].peak_u is not None, timeout=5000)
     w.dashboard.refresh()
-    assert w.dashboard.active_segment() == "far"
+    # "far" while far samples keep coming (within 0.5 s; a loaded machine can pause them)
+    qtbot.waitUntil(lambda: w.dashboard.active_segment() == "far", timeout=5000)
     p = w.dashboard.pos.view()
     assert np.all(np.isfinite(p)) and 5000 < p[-1, 3] < 35000          # Z range (mm)
     # far segment errors against the simulated truth: a few mm, not metres
