@@ -22,8 +22,9 @@ times ``t`` in s on the devices' clock):
 ``event``
     every :class:`devices.base.Event`.
 
-Far segment: the pipeline gives the lit outer LED's position per aligned set.  A
-batch (one dispatch, ≈ 20 ms at 2 kHz, several strobe cycles) becomes one sample:
+Far segment: the pipeline gives the lit outer LED's position per aligned set.  Every
+``FAR_SAMPLE_S`` (20 ms) of device time (at 2 kHz several strobe cycles; one dispatch, or
+a part of a call that coalesced several) becomes one sample:
 the centre is the mean of the four LEDs' mean positions
 (:func:`core.far.strobe.ring_centre`), the error the mean of the per-LED
 errors against the true LED positions.
@@ -70,6 +71,28 @@ def far_sample(res: dict, truth: Callable | None) -> dict | None:
     nan3 = np.full((1, 3), np.nan)
     return {"segment": "far", "t": np.array([t.mean()]), "pos": centre[None],
             "att": nan3, "pos_err": err[None], "att_err_tilt": nan3, "att_err_truth": nan3}
+
+
+#: a far dashboard sample covers this much device time (several strobe cycles)
+FAR_SAMPLE_S = 0.02
+
+
+def far_samples(res: dict, truth: Callable | None, every_s: float = FAR_SAMPLE_S) -> list[dict]:
+    """Dashboard samples of a far result, one per ``every_s`` of device time: however
+    many dispatches a pipeline call holds (a coalesced call after a pause holds many),
+    the dashboard gets the same time resolution."""
+    t = np.asarray(res["t"], float)
+    if len(t) == 0 or not np.isfinite(t).any():
+        return []
+    k = np.floor((t - np.nanmin(t)) / every_s)
+    k[~np.isfinite(k)] = -1
+    cuts = np.flatnonzero(np.diff(k)) + 1
+    out = []
+    for idx in np.split(np.arange(len(t)), cuts):
+        s = far_sample({c: v[idx] for c, v in res.items()}, truth)
+        if s is not None:
+            out.append(s)
+    return out
 
 
 class _TiltHistory:
@@ -355,8 +378,7 @@ class Acquisition:
                     P = truth(res["t"], res["led"])
                     self._append("reference", "far_points", {"t": res["t"], "X": P[:, 0],
                                                              "Y": P[:, 1], "Z": P[:, 2]})
-            s = far_sample(r, truth)
-            if s is not None:
+            for s in far_samples(r, truth):
                 self.post("sample", s)
 
         fp = FarPipeline(far_rig, on_result)

@@ -4,7 +4,7 @@ Opens the main window offscreen, presses Start and, for ``--seconds`` (default 1
 measures what an operator sees:
 
 * **latency**: for every dashboard sample, from its device time stamp to the moment
-  the dashboard's position plot was *painted* with it (a paint-event filter on the
+  the dashboard's position plot (System A: its attitude plot) was *painted* with it (a paint-event filter on the
   plot's viewport: the first paint after the display refresh that drew the sample);
   median and p99 over every sample;
 * **display**: paints of the position plot per second;
@@ -82,8 +82,13 @@ def main(argv=None) -> int:
     drawn: list[np.ndarray] = []          # refreshed, not yet painted
     lat: list[np.ndarray] = []
     paints: list[float] = []
-    w.bridge.on("sample", lambda s: received.append(np.asarray(s["t"], float).ravel()))
-    dash = w.dashboard
+    # System B: the dashboard's samples and position plot; System A: its dashboard's
+    # attitude samples ("beams") and attitude plot
+    sysa = getattr(w, "system_a", None)
+    dash = sysa if sysa is not None else w.dashboard
+    plot = sysa.att_plot if sysa is not None else dash.w_pos
+    w.bridge.on("beams" if sysa is not None else "sample",
+                lambda s: received.append(np.asarray(s["t"], float).ravel()))
     orig_refresh = dash.refresh
 
     def refresh() -> None:
@@ -105,7 +110,7 @@ def main(argv=None) -> int:
             return False
 
     watch = PaintWatch()
-    dash.w_pos.viewport().installEventFilter(watch)
+    plot.viewport().installEventFilter(watch)
     ticks: list[float] = []
     tick = QTimer()
     tick.setInterval(TICK_MS)

@@ -70,7 +70,8 @@ class SystemALive:
         self.cameras = dict(self.pipeline.cameras)
         self.tables = [d.name for d in acq.rig.devices if d.KIND == "turntable"]
         self.history = _History()
-        self.queue = QueuedSubscriber(self.pipeline, "beams_pipeline", max_batches=queue_batches)
+        self.queue = QueuedSubscriber(self.pipeline, "beams_pipeline", max_batches=queue_batches,
+                                      coalesce=getattr(acq, "coalesce", False))
         eng.subscribe(self.queue, "aligned")
         eng.subscribe(self._on_frames)
 
