@@ -109,8 +109,10 @@ class MainWindow(QMainWindow):
         self._add_optional_tabs()
         if self.system_a is not None:           # the wizard grabs frames from the wall cameras
             from app.systema_dashboard import WallCameraPanel, attach_grab_frame
-            attach_grab_frame(self.wizard, {n: p for n, p in self.panels.items()
-                                            if isinstance(p, WallCameraPanel)})
+            self.wall_panels = {n: p for n, p in self.panels.items()
+                                if isinstance(p, WallCameraPanel)}
+            attach_grab_frame(self.wizard, self.wall_panels,
+                              self.acq.rig.scene if self.acq.simulated else None)
         self.events = QPlainTextEdit()
         self.events.setReadOnly(True)
         self.events.setMaximumBlockCount(2000)
@@ -205,6 +207,8 @@ class MainWindow(QMainWindow):
         w = self.device_tabs.currentWidget()
         shown = [w.name] if (w is not None and self.tabs.currentWidget() is self.device_tabs
                              and hasattr(w, "name")) else []
+        if self.system_a is not None and self.tabs.currentWidget() is self.wizard:
+            shown = list(self.wall_panels)      # the wizard's "Grab frame" takes their frames
         self.acq.set_view(shown)
 
     def _on_worker(self, d: dict) -> None:

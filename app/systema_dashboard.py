@@ -298,12 +298,15 @@ if __name__ == "__main__":  # pragma: no cover
     screenshots(sys.argv[1] if len(sys.argv) > 1 else "docs/img")
 
 
-def attach_grab_frame(wizard, panels: dict) -> None:
+def attach_grab_frame(wizard, panels: dict, scene=None) -> None:
     """Give the nine-point wizard (:class:`app.wallcal.WallCalibrationWizard`) a "Grab
     frame" from a connected wall camera, beside its "Open image…": the newest frame of
-    the chosen camera's panel (``panels``: name → :class:`WallCameraPanel`).  On a
-    simulated camera the survey table and check points of that wall are filled too
-    (as the wizard's "Simulated wall" does); on a real one the operator imports them."""
+    the chosen camera's panel (``panels``: name → :class:`WallCameraPanel`; the window
+    shows the wall cameras while the wizard is open, so their panels have fresh frames).
+    On a simulated camera (``scene``: the simulated rig's
+    :class:`devices.scene_beams.BeamsScene`) the survey table and check points of that
+    wall are filled too, as the wizard's "Simulated wall" does; on a real one the
+    operator imports them."""
     if not panels:
         return
     from PySide6.QtWidgets import QComboBox
@@ -325,9 +328,8 @@ def attach_grab_frame(wizard, panels: dict) -> None:
             wizard.image_info.setText(f"{name}: no frame yet — start the acquisition first")
             return False
         img, counter = got
-        dev = panel.device
-        wall = getattr(getattr(dev, "scene", None), "walls", {}).get(name) \
-            if getattr(dev, "KIND", "") == "sim-wallcam" else None
+        sim = getattr(panel.device, "KIND", "") == "sim-wallcam"
+        wall = getattr(scene, "walls", {}).get(name) if sim else None
         wizard.sim_wall = wall
         wizard.image_path = f"{name} frame {counter}"
         wizard.set_image(img, f"{name} (live, frame {counter})")

@@ -58,6 +58,8 @@ def test_system_a_dashboard_live_statistics_and_recording(window, qtbot, tmp_pat
     # the nine-point wizard grabs a live frame of wall 2; on the simulated camera it gets
     # that wall's survey too; rough clicks on the nine marks refine onto them
     wz = w.wizard
+    w.tabs.setCurrentWidget(wz)                  # the window now shows the wall cameras
+    qtbot.waitUntil(lambda: w.panels["wall2"].frame is not None, timeout=20000)
     wz.grab_combo.setCurrentText("wall2")
     assert wz.grab_frame()
     assert wz.img.shape == (1024, 1280) and "wall2 (live, frame" in wz.image_info.text()
@@ -83,4 +85,4 @@ def test_system_a_dashboard_live_statistics_and_recording(window, qtbot, tmp_pat
     assert len(s.results["attitude"]["t"]) >= 100 and len(s.reference["attitude"]["t"]) >= 100
     st = s.statistics["groups"]["attitude"]["attitude"]["aligned"]
     assert all(st[a]["std"] < 1.0 for a in ("pitch", "yaw", "roll")), \
-        (st, w.acq.system_a.pipeline.stats)
+        (st, w.acq.stats())
