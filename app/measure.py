@@ -167,6 +167,11 @@ def main(argv=None) -> int:
              f", worker process {wcpu:.1f} s ({100 * wcpu / run_s:.0f} % of one core)")
           + (f", twins' process {tcpu:.1f} s ({100 * tcpu / run_s:.0f} % of one core)"
              if tcpu > 0 else ""))
+    render = sum(float(c.get("twin_render_s", 0) or 0) for k, c in st.items()
+                 if k != "engine" and isinstance(c, dict))
+    print(f"simulated twins: own process {tcpu:.1f} s ({100 * tcpu / run_s:.0f} % of one core);"
+          f" camera twins rendering in the acquisition's process {render:.1f} s "
+          f"({100 * render / run_s:.0f} % of one core, wall time)")
     print(w.status.text())
     print("bridge:", dict(w.bridge.stats))
     t1 = time.time()

@@ -47,18 +47,28 @@ def _measure(args: list[str], seconds: float) -> dict:
     return d
 
 
+#: functions that wait (for bytes, a lock, a timer): they fill a wall-time profile of
+#: threads that mostly wait, and say nothing about where the CPU goes
+WAITS = ("select.select", "'acquire' of '_thread.lock'", "time.sleep", "posix.read",
+         "'recv' of '_socket.socket'", "'__enter__' of '_thread.lock'", "select.poll",
+         "'readline' of '_io", "'poll' of 'select.poll'", "'wait' of", "processEvents")
+
+
 def _profile_top(text: str, n: int = 10) -> list[str]:
-    """The first ``n`` rows of a printed pstats table."""
+    """The first ``n`` rows of a printed pstats table, waits left out."""
     rows, on = [], False
     for line in text.splitlines():
         if line.strip().startswith("ncalls"):
             on = True
+            rows.append(line.rstrip())
             continue
         if on:
             if not line.strip():
                 break
-            rows.append(line.rstrip())
-            if len(rows) == n:
+            if any(w in line for w in WAITS):
+                continue
+            rows.append(line.rstrip().replace(str(ROOT) + "/", ""))
+            if len(rows) == n + 1:
                 break
     return rows
 
@@ -160,14 +170,16 @@ def run() -> str:
         for name, args in (("in the GUI process (before)", ["--inprocess"]),
                            ("worker process", [])):
             prof = str(Path(tmp) / "p.prof")
-            d = _measure(args + ["--profile", prof, "--top", "12"], min(seconds, 12.0))
+            d = _measure(args + ["--profile", prof, "--top", "40"], min(seconds, 12.0))
             if "error" in d:
                 continue
             parts = d["out"].split("profile, ")
             for part in parts[1:]:
-                title = part.splitlines()[0].rstrip(":")
+                title = part.splitlines()[0].rstrip(":").replace(" (own time)", "")
                 top = _profile_top(part, 12)
-                lines += [f"### Profile, default rig {name}: {title} (cProfile on every thread, "
-                          "top 12 by own time; wall time, so waits and GIL contention count)",
-                          "", "```", *top, "```", ""]
+                lines += [f"### Profile, default rig, acquisition {name} — the {title}",
+                          "", "cProfile on every thread (`app/profiling.py`), top 12 by own "
+                          "time with the waits (select, locks, sleeps, reads) left out; wall "
+                          f"time, so on a loaded machine GIL hand-overs count. Load "
+                          f"{d['load']}.", "", "```", *top, "```", ""]
     return "\n".join(lines)

@@ -320,7 +320,9 @@ class SimAreaCamera(_Paced):
         out = []
         for j in range(k, max(k, k_now) + 1):
             t = self.epoch + j / fps
+            r0 = time.perf_counter()
             img = self.render(t, j)
+            self.stats["twin_render_s"] += time.perf_counter() - r0   # the twin's own cost
             self._count(j)
             out.append(Frame(self.name, j, time.time(), t, "image", img, {"sim": True}))
         self._next = out[-1].counter + 1

@@ -215,7 +215,9 @@ class SimWallCamera(_Paced):
         ring = self.ring
         for j in range(k, max(k, k_now) + 1):
             t = self.epoch + j / fps
+            r0 = time.perf_counter()
             img = self.render(j, t)
+            self.stats["twin_render_s"] += time.perf_counter() - r0   # the twin's own cost
             self._count(j)
             out.append(Frame(self.name, j, time.time(), t, "image", img,
                              {"sim": True, "ring": ring}))
