@@ -68,7 +68,9 @@ def test_clicks_give_the_direct_calibration(wizard, qtbot, tmp_path):
     assert abs(rec["k1"] - wall.camera.k1) < 0.1 * abs(wall.camera.k1)
     assert rec["methods"][rec["mapping"]]["check"]["max_mm"] < 1.5
     # the tables show it
-    assert wizard.models.rowCount() == len(ref["methods"])
+    for name in ref["methods"]:
+        assert name in wizard.summary.text()
+    assert "<- mapping" in wizard.summary.text()
     assert wizard.residuals.rowCount() == 9
     out = tmp_path / "CAMERA.json"
     wizard.save(str(out))

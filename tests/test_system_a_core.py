@@ -183,6 +183,11 @@ def test_tsai_refuses_a_fronto_parallel_plane_and_the_chain_goes_on():
     cal = calibrate_plane(features_of(cam), SIZE)
     assert "tsai" not in cal.mappings and "error" in cal.record["tsai"]
     assert cal.record["mapping"] == "joint"
+    # the summary the CLI prints and the wizard shows says so instead of failing
+    from core.system_a.chain import format_calibration
+    text = format_calibration(cal.record)
+    assert "Tsai: failed (" in text and "parallel to the image" in text
+    assert "joint" in text and "<- mapping" in text
 
 
 def test_flexible_target_fills_the_image():
@@ -369,3 +374,19 @@ def test_exact_data_recover_k1_h_and_tsai(rx, sx, ry, rz, k1, tz):
     assert np.allclose(np.asarray(rec["homography"]), H / H[2, 2], rtol=1e-8, atol=1e-12)
     assert abs(rec["tsai"]["f_px"] - cam.f) < 1e-9 * cam.f
     assert np.max(np.abs(np.asarray(rec["tsai"]["R"]) - cam.R)) < 1e-8
+
+
+def test_read_survey_leaves_unextracted_pixels_nan_and_names_bad_cells(tmp_path):
+    from core.system_a.files import read_survey
+    p = tmp_path / "survey.csv"
+    p.write_text("id,X,Y,lines,u,v\nA,0,0,top;left,10.5,20\nB,100,0,top,,\nC,0,100,,3,4\n")
+    ids, xy, lines, uv = read_survey(str(p))
+    assert list(ids) == ["A", "B", "C"] and lines == (("top", "left"), ("top",), ())
+    np.testing.assert_array_equal(xy, [[0, 0], [100, 0], [0, 100]])
+    assert uv[0].tolist() == [10.5, 20.0] and np.isnan(uv[1]).all()
+    p.write_text("id,X,Y,u,v\nA,0,0,x,1\n")
+    with pytest.raises(InputError, match=r"survey.csv:2: u = 'x' is not a number"):
+        read_survey(str(p))
+    p.write_text("id,X,Y\nA,0,0\nA,1,1\n")
+    with pytest.raises(InputError, match="duplicate point id 'A'"):
+        read_survey(str(p))

@@ -22,7 +22,13 @@ from core.geometry.homography import estimate_sigma
 from core.io.errors import InputError
 from core.io.fileio import json_get
 from core.system_a import beams as beams_mod
-from core.system_a.planecal import Features, calibrate_plane, load_mapping, plane_to_world
+from core.system_a.planecal import (
+    Features,
+    calibrate_plane,
+    load_mapping,
+    parse_lines,
+    plane_to_world,
+)
 
 #: the spots of the rig, numbered as in the files
 SPOTS = (1, 2, 3, 4)
@@ -165,7 +171,7 @@ def calibrate_simulated_walls(sim, out=None) -> dict:
     (named in the records).  Returns the calibrations by wall name."""
     cals = {}
     for w in sim.walls:
-        lines = tuple(tuple(x for x in s.split(";") if x) for s in w.feature_lines)
+        lines = tuple(parse_lines(s) for s in w.feature_lines)
         feats = Features(np.asarray(w.feature_ids), w.feature_uv, w.feature_xy, lines)
         files = {k: None if out is None else str(Path(out) / f"{w.name}_{k}.csv")
                  for k in ("features", "repeats")}
@@ -188,9 +194,12 @@ def format_calibration(rec: dict, title: str = "") -> str:
     ts = rec["tsai"]
     lines.append(f"  k1 (cross ratio) = {rec['k1']:.6e} px^-2 ± {rec['crossratio']['k1_std']:.1e}"
                  f"   sigma = {rec['sigma_px']:.4f} px ({rec['sigma_source']})")
-    lines.append(f"  Tsai: f = {ts['f_px']:.3f} px, k1 = {ts['k1']:.6e}, Tz = {ts['T'][2]:.1f} mm, "
-                 f"residual {ts['rms_px']:.4f} px RMS on {rec['flexible_target']['n_points']} "
-                 "target points")
+    if "f_px" in ts:
+        lines.append(f"  Tsai: f = {ts['f_px']:.3f} px, k1 = {ts['k1']:.6e}, Tz = {ts['T'][2]:.1f} "
+                     f"mm, residual {ts['rms_px']:.4f} px RMS on "
+                     f"{rec['flexible_target']['n_points']} target points")
+    else:                       # a degenerate view: the other models still map
+        lines.append(f"  Tsai: failed ({ts.get('error', 'no result')})")
     lines.append(f"  {'model':<11} {'features RMS/px':>15} {'check max/mm':>13} {'check RMS/mm':>13}")
     for name, m in rec["methods"].items():
         c = m.get("check")

@@ -13,7 +13,7 @@ from core.io.fileio import json_get, read_json, read_table
 from core.system_a import beams as beams_mod
 from core.system_a.chain import SPOTS, BeamsRig, rig_from_dict
 from core.system_a.crossratio import CollinearSet
-from core.system_a.planecal import Features
+from core.system_a.planecal import Features, parse_lines
 
 
 def read_features(path: str) -> Features:
@@ -21,14 +21,39 @@ def read_features(path: str) -> Features:
     t = read_table(path, ["id", "u", "v", "X", "Y"], numeric=["u", "v", "X", "Y"],
                    optional=["lines"])
     ids = t["id"]
+    _unique_ids(t)
+    lines = tuple(parse_lines(s) for s in (t["lines"] if "lines" in t else [""] * len(t)))
+    return Features(ids, np.c_[t["u"], t["v"]], np.c_[t["X"], t["Y"]], lines)
+
+
+def _unique_ids(t) -> None:
+    ids = t["id"]
     _, first, counts = np.unique(ids, return_index=True, return_counts=True)
     if np.any(counts > 1):
-        dup = ids[np.sort(first[counts > 1])[0]]
+        dup = str(ids[np.sort(first[counts > 1])[0]])
         row = int(np.flatnonzero(ids == dup)[1])
         raise t.error(f"duplicate point id {dup!r}; every feature needs its own id", row)
-    lines = tuple(tuple(x.strip() for x in s.split(";") if x.strip())
-                  for s in (t["lines"] if "lines" in t else [""] * len(t)))
-    return Features(ids, np.c_[t["u"], t["v"]], np.c_[t["X"], t["Y"]], lines)
+
+
+def read_survey(path: str):
+    """A survey of the wall's features before (or after) their pixels are extracted:
+    ``id,X,Y[,lines][,u,v]`` (mm; px).  Returns ``(ids (N,), xy (N, 2) mm, lines, uv (N, 2)
+    px)`` with ``uv`` NaN where the pixel cells are empty or absent; ids unique."""
+    t = read_table(path, ["id", "X", "Y"], numeric=["X", "Y"], optional=["lines", "u", "v"])
+    _unique_ids(t)
+    lines = tuple(parse_lines(s) for s in (t["lines"] if "lines" in t else [""] * len(t)))
+    uv = np.full((len(t), 2), np.nan)
+    if "u" in t and "v" in t:
+        for c, k in enumerate(("u", "v")):
+            for r, x in enumerate(t[k]):
+                x = str(x).strip()
+                if x:
+                    try:
+                        uv[r, c] = float(x)
+                    except ValueError:
+                        raise t.error(f"{k} = {x!r} is not a number (leave it empty for a "
+                                      "point not yet extracted)", r) from None
+    return t["id"], np.c_[t["X"], t["Y"]], lines, uv
 
 
 def read_collinear(path: str) -> list[CollinearSet]:

@@ -114,6 +114,18 @@ def plane_to_world(xy, R, t) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- inputs
+#: the fewest feature points :func:`calibrate_plane` accepts (the nine-point layout gives 9)
+MIN_FEATURES = 6
+
+
+def parse_lines(text) -> tuple[str, ...]:
+    """A FEATURES.csv ``lines`` cell, ``"top;left"`` → ``("top", "left")``; a tuple or list
+    of labels is returned as a tuple of strings."""
+    if isinstance(text, (tuple, list)):
+        return tuple(str(x).strip() for x in text if str(x).strip())
+    return tuple(x.strip() for x in str(text or "").split(";") if x.strip())
+
+
 @dataclass(frozen=True)
 class Features:
     """Surveyed feature points as extracted: ids, real pixels, plane mm, line labels."""
@@ -262,9 +274,9 @@ def calibrate_plane(features: Features, image_size: Sequence[int], *,
         (float(center[0]), float(center[1]))
     uv, xy = np.asarray(features.uv, float), np.asarray(features.xy, float)
     homography.check_points(xy, uv, file, "feature points")
-    if len(uv) < 6:
-        raise InputError(f"{len(uv)} feature points; the calibration needs at least 6 (the "
-                         "nine-point layout gives 9)", file)
+    if len(uv) < MIN_FEATURES:
+        raise InputError(f"{len(uv)} feature points; the calibration needs at least "
+                         f"{MIN_FEATURES} (the nine-point layout gives 9)", file)
     outside = np.flatnonzero((uv[:, 0] < -0.5) | (uv[:, 0] > W - 0.5) | (uv[:, 1] < -0.5)
                              | (uv[:, 1] > Hh - 0.5))
     if outside.size:
