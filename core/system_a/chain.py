@@ -11,6 +11,7 @@ in-memory features is :func:`calibrate_wall`.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping
@@ -73,6 +74,9 @@ def rig_from_dict(rig: Mapping, calibrations: Mapping[str, Mapping], file: str |
         if str(k) not in spots:
             raise InputError(f"'spots' must name the camera of spots 1-4; spot {k} is missing",
                              file)
+        if not isinstance(spots[str(k)], str):
+            raise InputError(f"'spots.{k}' is {json.dumps(spots[str(k)])[:40]}; the name of a "
+                             "camera (a string) is needed", file)
         if spots[str(k)] not in cams:
             raise InputError(f"spot {k} names camera {spots[str(k)]!r}, which 'cameras' does not "
                              "define", file)
@@ -88,7 +92,8 @@ def rig_from_dict(rig: Mapping, calibrations: Mapping[str, Mapping], file: str |
         pw = json_get(c, "plane_to_world", file, "object", where=where)
         R = json_get(pw, "R", file, "array", (3, 3), where=where + ".plane_to_world")
         t = json_get(pw, "t", file, "array", (3,), where=where + ".plane_to_world")
-        if np.max(np.abs(R.T @ R - np.eye(3))) > 1e-6 or np.linalg.det(R) < 0:
+        if np.max(np.abs(R)) > 1 + 1e-6 or np.max(np.abs(R.T @ R - np.eye(3))) > 1e-6 \
+                or np.linalg.det(R) < 0:
             raise InputError(f"{where}.plane_to_world.R is not a rotation matrix (orthonormal, "
                              "det +1)", file)
         cfile = (calibration_files or {}).get(name, file)
