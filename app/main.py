@@ -107,6 +107,8 @@ class MainWindow(QMainWindow):
         self.bridge.on("event", self._on_event, self)
 
         self._build_toolbar()
+        from app import shortcuts
+        shortcuts.install(self)             # Acquisition menu, keys, Help ▸ Keyboard shortcuts
         self.status = QLabel("stopped")
         self.statusBar().addWidget(self.status, 1)
         self.rec_status = QLabel("")

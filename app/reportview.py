@@ -1,10 +1,13 @@
-"""Session report page: open a recorded session (.h5), show its summary, export HTML.
+"""Session report page: open a recorded session (.h5), show its summary, export HTML
+and the data (CSV, JSON).
 
 Reading (:func:`core.session.read_session`, which checks every chunk) and the
 summary (:func:`core.session.report.summary_text`) run on a worker thread, as
 does the HTML export (:func:`core.session.report.write_report`, plots embedded);
 results come back through the bridge.  A damaged or foreign file shows the
-reader's one-line message.
+reader's one-line message.  *Export data…* writes the results and their errors through
+:func:`core.session.export.export_session` — what ``posemeter export`` writes: a ``.json``
+file (one object), a ``.csv`` file (one group) or a folder of CSV files, one per group.
 """
 
 from __future__ import annotations
@@ -48,10 +51,17 @@ class ReportView(QWidget):
         self.b_html = QPushButton("Export HTML report…")
         self.b_html.setEnabled(False)
         self.b_html.clicked.connect(self._export_dialog)
+        self.b_data = QPushButton("Export data (CSV/JSON)…")
+        self.b_data.setToolTip("the session's results and errors, as `posemeter export` "
+                               "writes them: a .json file, a .csv file (one group) or a "
+                               "folder of CSV files")
+        self.b_data.setEnabled(False)
+        self.b_data.clicked.connect(self._export_data_dialog)
         self.status = QLabel("Open a session file (.h5) recorded by the dashboard, "
                              "posemeter acquire or posemeter simulate.")
         top.addWidget(b)
         top.addWidget(self.b_html)
+        top.addWidget(self.b_data)
         top.addWidget(self.status, 1)
         self.view = QPlainTextEdit()
         self.view.setReadOnly(True)
@@ -70,6 +80,7 @@ class ReportView(QWidget):
     def open_session(self, path: str) -> None:
         self.status.setText(f"reading {path} …")
         self.b_html.setEnabled(False)
+        self.b_data.setEnabled(False)
         self.path = path
         run_job(self.bridge, lambda: _load(path), self._loaded, self._failed, self)
 
@@ -79,6 +90,7 @@ class ReportView(QWidget):
         self.view.setPlainText(self.text)
         self.status.setText(f"{self.path}: {self.session.kind} session, {self.session.status}")
         self.b_html.setEnabled(True)
+        self.b_data.setEnabled(True)
         self.finished.emit()
 
     def _failed(self, msg: str) -> None:
@@ -106,3 +118,23 @@ class ReportView(QWidget):
         self.error = None
         self.status.setText(f"report written: {', '.join(files)}")
         self.finished.emit()
+
+    def _export_data_dialog(self) -> None:
+        path, filt = QFileDialog.getSaveFileName(
+            self, "Export data", "results.json",
+            "JSON, one file (*.json);;CSV, one group (*.csv);;Folder of CSV files (*)")
+        if path:
+            self.export_data(path)
+
+    def export_data(self, path: str) -> None:
+        """Write the session's data to ``path`` (``.json``, ``.csv`` or a folder) on a
+        worker thread; the files written, or the reason, in the status line."""
+        from core.session import read_session
+        from core.session.export import export_session
+        src = self.path
+        self.status.setText(f"writing {path} …")
+
+        def job():
+            return export_session(read_session(src, streams="1d"), path)
+
+        run_job(self.bridge, job, self._exported, self._failed, self)

@@ -64,6 +64,19 @@ STEPS = (("image", "1. Image"), ("features", "2. Feature points"),
          ("sets", "3. Collinear sets (optional)"), ("check", "4. Check points (optional)"),
          ("calibrate", "5. Calibrate"), ("save", "6. Save CAMERA.json"))
 RED, GREEN, GREY = "#c62828", "#1a7f37", "#555"
+#: the wizard's keys (while it has the focus): keys, action, what it does (Help ▸ Keyboard
+#: shortcuts lists them)
+SHORTCUTS = (("Ctrl+Z", "undo", "undo the last change (click, delete, clear)"),
+             ("Ctrl+Shift+Z, Ctrl+Y", "redo", "redo"),
+             ("Delete, Backspace", "delete", "remove the selected point's click"),
+             ("Ctrl+Return", "calibrate", "calibrate (or say what is missing)"),
+             ("Alt+Right", "next", "next step (when not blocked)"),
+             ("Alt+Left", "back", "previous step"),
+             ("Ctrl++, Ctrl+=", "zoom_in", "zoom in on the image (the mouse wheel too)"),
+             ("Ctrl+-", "zoom_out", "zoom out"),
+             ("Ctrl+0", "reset_view", "the whole image"),
+             ("Ctrl+Shift+O", "open", "open a calibration project or CAMERA.json"),
+             ("Ctrl+Shift+S", "save", "save the calibration project (half-done is fine)"))
 
 
 def _item(v, editable: bool = True) -> QTableWidgetItem:
@@ -242,12 +255,21 @@ class WallCalibrationWizard(QWidget):
         split.setChildrenCollapsible(False)
         lay = QHBoxLayout(self)
         lay.addWidget(split)
-        for keys, fn in ((QKeySequence.Undo, self.undo_stack.undo),
-                         ("Ctrl+Shift+Z", self.undo_stack.redo),
-                         ("Delete", self.delete_selected), ("Backspace", self.delete_selected)):
-            sc = QShortcut(QKeySequence(keys), self)
-            sc.setContext(Qt.WidgetWithChildrenShortcut)
-            sc.activated.connect(fn)
+        actions = {"undo": self.undo_stack.undo, "redo": self.undo_stack.redo,
+                   "delete": self.delete_selected, "calibrate": self.calibrate,
+                   "next": lambda: self.go(self.pages.currentIndex() + 1),
+                   "back": lambda: self.go(self.pages.currentIndex() - 1),
+                   "zoom_in": lambda: self.imview.zoom(0.5),
+                   "zoom_out": lambda: self.imview.zoom(2.0),
+                   "reset_view": self.imview.reset_view,
+                   "open": self._open_project_dialog, "save": self._save_project_dialog}
+        self.shortcuts = []
+        for keys, name, _text in SHORTCUTS:
+            for k in keys.split(", "):
+                sc = QShortcut(QKeySequence(k), self)
+                sc.setContext(Qt.WidgetWithChildrenShortcut)
+                sc.activated.connect(actions[name])
+                self.shortcuts.append(sc)
         for _key, title in STEPS:
             self.step_list.addItem(title)
         self.step_list.setCurrentRow(0)

@@ -43,6 +43,43 @@ def test_summary_and_html_export(qtbot, session_file, tmp_path):
     assert out.read_text().lstrip().lower().startswith("<!doctype html")
 
 
+def test_data_export_writes_what_posemeter_export_writes(qtbot, session_file, tmp_path):
+    import json
+
+    from core.io.fileio import read_table
+    from core.session import read_session
+    from core.session.export import export_session
+    v = ReportView(Bridge())
+    qtbot.addWidget(v)
+    assert not v.b_data.isEnabled()
+    with qtbot.waitSignal(v.finished, timeout=20000):
+        v.open_session(str(session_file))
+    assert v.b_data.isEnabled()
+    for name in ("r.json", "r.csv", "folder"):
+        out = tmp_path / name
+        with qtbot.waitSignal(v.finished, timeout=30000):
+            v.export_data(str(out))
+        assert v.error is None, v.error
+        assert str(out) in v.status.text()
+        ref = tmp_path / f"cli_{name}"
+        export_session(read_session(session_file, streams="1d"), ref)
+        if name.endswith(".json"):
+            a, b = json.loads(out.read_text()), json.loads(ref.read_text())
+            assert a["results"] == b["results"] and a["results"]["far_points"]["X"]
+        elif name.endswith(".csv"):
+            assert out.read_text() == ref.read_text()
+            assert len(read_table(out, ["t", "X"])) == 200
+        else:
+            assert sorted(p.name for p in out.iterdir()) == sorted(p.name for p in ref.iterdir())
+    # a folder that is a file: the reader's reason, nothing written
+    blocker = tmp_path / "blocker"
+    blocker.write_text("x")
+    with qtbot.waitSignal(v.finished, timeout=30000):
+        v.export_data(str(blocker))
+    assert v.error is not None and "not a directory" in v.error
+    assert "error" in v.status.text()
+
+
 def test_damaged_session_shows_the_reader_message(qtbot, tmp_path):
     bad = tmp_path / "bad.h5"
     bad.write_bytes(b"not a session at all")

@@ -210,3 +210,35 @@ def test_report_lists_streams_with_rate_and_missing_frames(tmp_path, capsys):
     assert "streams/peaks_1L: 8 rows, 2000 Hz over 0.006 s, 5 frames missing" in out
     assert "signal[2048] (DN)" in out
     assert "no reference series" in out
+
+
+def test_time_axes_are_seconds_since_the_first_sample_not_an_offset(tmp_path, monkeypatch):
+    """An absolute (Unix) time axis showed "+1.7973524e9" (issue 14, item 5)."""
+    import importlib
+
+    from core.session import SessionRecorder, read_session
+    F = importlib.import_module("core.session.report.figures")
+    p = tmp_path / "abs.h5"
+    t = 1797352400.25 + np.arange(300) * 0.1
+    with SessionRecorder(p, "far", flush_interval=None) as rec:
+        rec.append("results", "far_points", {"t": t, "X": np.sin(t), "Y": np.cos(t),
+                                             "Z": 5000 + t - t[0]})
+        rec.append("reference", "far_points", {"t": t, "X": np.sin(t), "Y": np.cos(t),
+                                               "Z": 5000 + t - t[0]})
+        rec.append("results", "other", {"t": t, "X": np.sin(t)})
+    drawn = []
+    real_png = F._png
+
+    def keep(fig):
+        drawn.append(fig)
+        return real_png(fig)
+    monkeypatch.setattr(F, "_png", keep)
+    F.figures(read_session(p, streams="1d"))
+    timed = [ax for fig in drawn for ax in fig.axes if ax.get_xlabel().startswith("time")]
+    assert timed, [ax.get_xlabel() for fig in drawn for ax in fig.axes]
+    for ax in timed:
+        assert ax.get_xlabel() == "time since 2026-12-15 16:33:20 UTC / s"
+        assert ax.xaxis.get_major_formatter().get_offset() == ""
+        lo, hi = ax.get_xlim()
+        assert -5 < lo < 1 and 29 < hi < 35
+    assert F._time_axis(np.array([0.0, 1.5]))[1] == "time / s"      # relative times stay

@@ -52,16 +52,30 @@ COLORS = {"meas": "#1f77b4", "ref": "#9a9a9a", "raw": "#ff7f0e", "aligned": "#1f
 REF_STYLE = dict(color=COLORS["ref"], lw=4.0, alpha=0.6, solid_capstyle="round")
 
 
-def _segment_shading(ax, c: Comparison) -> None:
+def _time_axis(t) -> tuple[np.ndarray, str]:
+    """Times (s) for a plot's x axis and its label: seconds since the first sample, with
+    that sample's UTC time in the label, when ``t`` is absolute (Unix time; matplotlib
+    would print "+1.797e9" as an offset); ``t`` unchanged otherwise."""
+    t = np.asarray(t, float)
+    if not len(t) or not np.isfinite(t[0]) or abs(t[0]) < 1e8:
+        return t, "time / s"
+    import datetime as _dt
+    t0 = float(t[0])
+    when = _dt.datetime.fromtimestamp(t0, _dt.timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC")
+    return t - t0, f"time since {when} / s"
+
+
+def _segment_shading(ax, c: Comparison, t=None) -> None:
     if c.segment is None:
         return
+    t = c.t if t is None else t
     labels = np.unique(c.segment)
     palette = ["#f0f0ff", "#fff3e0", "#e8f5e9", "#fce4ec"]
     for k, lab in enumerate(labels):
         on = c.segment == lab
         edges = np.flatnonzero(np.diff(np.r_[0, on.astype(int), 0]))
         for a, b in zip(edges[::2], edges[1::2]):
-            ax.axvspan(c.t[a], c.t[b - 1], color=palette[k % len(palette)], lw=0,
+            ax.axvspan(t[a], t[b - 1], color=palette[k % len(palette)], lw=0,
                        label=f"segment {lab}" if a == edges[0] else None, zorder=0)
 
 
@@ -72,19 +86,20 @@ def _time_panels(c: Comparison, names, ylabel: str, curves, title: str, *, zero:
     MplFigure, _ = _mpl()
     fig = MplFigure(figsize=(9, 2.2 * len(names) + 0.6), layout="constrained")
     axs = fig.subplots(len(names), 1, sharex=True, squeeze=False)[:, 0]
+    t, t_label = _time_axis(c.t)
     for i, a in enumerate(names):
         for y, kw in curves:
-            axs[i].plot(c.t, y[:, i], **kw)
+            axs[i].plot(t, y[:, i], **kw)
         if zero:
             axs[i].axhline(0, color="k", lw=0.6)
-        _segment_shading(axs[i], c)
+        _segment_shading(axs[i], c, t)
         axs[i].set_ylabel(ylabel.format(a))
         if titles:
             axs[i].set_title(titles[i], fontsize=9, loc="left")
         axs[i].grid(alpha=0.3)
     if legend:
         axs[0].legend(loc="upper right", fontsize=8)
-    axs[-1].set_xlabel("time / s")
+    axs[-1].set_xlabel(t_label)
     fig.suptitle(title)
     return _png(fig)
 
@@ -180,15 +195,16 @@ def _unreferenced_figures(s: Session, groups: list[str]) -> list[Figure]:
             continue
         fig = MplFigure(figsize=(9, 1.9 * len(names) + 0.6), layout="constrained")
         axs = fig.subplots(len(names), 1, sharex=True, squeeze=False)[:, 0]
+        t, t_label = _time_axis(cols["t"])
         for ax, n in zip(axs, names):
             y = np.asarray(cols[n], float)
             unit = s.unit("results", g, n)
             if n in L.ANGLES and unit in L.ANGLE_UNITS:
                 y, unit = np.rad2deg(y * L.ANGLE_UNITS[unit]), "°"
-            ax.plot(cols["t"], y, lw=0.9)
+            ax.plot(t, y, lw=0.9)
             ax.set_ylabel(f"{n} / {unit}")
             ax.grid(alpha=0.3)
-        axs[-1].set_xlabel("time / s")
+        axs[-1].set_xlabel(t_label)
         fig.suptitle(f"Results against time ({g}, no reference recorded)")
         figs.append(Figure(f"results_{g}", f"Results — {g}",
                            "Recorded results; the session holds no reference for them.", _png(fig)))
