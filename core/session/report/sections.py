@@ -193,6 +193,9 @@ def streams_section(s: Session, m: ReportModel) -> Section | None:
     items = []
     for r in stream_rows(s):
         extra = "" if r["missing_frames"] is None else f", {r['missing_frames']} frames missing"
+        if r["every"] > 1 and r["missing_frames"] is not None:
+            extra = (f", thinned: every {r['every']}th frame recorded, "
+                     f"{r['missing_frames']} of those missing")
         rate = "" if not math.isfinite(r["rate_hz"]) else \
             f", {r['rate_hz']:.6g} Hz over {r['span_s']:.3f} s"
         items.append((f"streams/{r['group']}: {r['rows']} rows{rate}{extra}", r["columns"]))
