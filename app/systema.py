@@ -99,9 +99,15 @@ class SystemALive:
         spots = {}
         for cam, ids in self.cameras.items():
             k = np.array(ids) - 1
-            spots[cam] = {"frame": int(r["frame"][-1]), "ids": tuple(ids),
-                          "uv": np.column_stack([r["u"][-1, k], r["v"][-1, k]])}
-        self.post("spots", spots, latest=True)
+            # the newest frame of this camera that was measured (a pipeline that fell
+            # behind skips frames: their spots are NaN)
+            seen = np.flatnonzero(np.isfinite(r["u"][:, k]).any(axis=1))
+            if len(seen):
+                i = seen[-1]
+                spots[cam] = {"frame": int(r["frame"][i]), "ids": tuple(ids),
+                              "uv": np.column_stack([r["u"][i, k], r["v"][i, k]])}
+        if spots:
+            self.post("spots", spots, latest=True)
 
 
 class AttitudeErrors:

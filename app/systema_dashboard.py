@@ -329,17 +329,15 @@ def attach_grab_frame(wizard, panels: dict, scene=None) -> None:
             return False
         img, counter = got
         sim = getattr(panel.device, "KIND", "") == "sim-wallcam"
-        wall = getattr(scene, "walls", {}).get(name) if sim else None
-        wizard.sim_wall = wall
-        wizard.image_path = f"{name} frame {counter}"
-        wizard.set_image(img, f"{name} (live, frame {counter})")
-        if wall is not None:
-            wizard.set_survey(wall.feature_ids, wall.feature_xy, wall.feature_lines)
-            wizard.check = (wall.check_uv, wall.check_xy)
-            wizard.check_source = f"simulated {name}"
-            wizard.check_info.setText(f"{len(wall.check_uv)} check points ({wizard.check_source})")
-            wizard.collinear.setRowCount(0)
-            wizard._redraw()
+        walls = [w.name for w in getattr(getattr(scene, "sim", None), "walls", [])]
+        if sim and name in walls:
+            # the wizard's own simulated wall: the survey and check points of this wall
+            # (seed of the rig's scene); then the live frame replaces its rendered image
+            if not wizard.load_simulated(walls.index(name), int(getattr(scene, "seed", 0))):
+                return False
+        else:
+            wizard.sim_wall = None
+        wizard.set_image(img, f"{name} (live, frame {counter})", f"{name} frame {counter}")
         return True
 
     btn.clicked.connect(grab)

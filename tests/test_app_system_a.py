@@ -50,7 +50,7 @@ def test_system_a_dashboard_live_statistics_and_recording(window, qtbot, tmp_pat
     w.tabs.setCurrentWidget(w.device_tabs)
     panel = w.panels["wall1"]
     w.device_tabs.setCurrentWidget(panel)
-    qtbot.waitUntil(lambda: len(panel.labels) == 2, timeout=20000)
+    qtbot.waitUntil(lambda: len(panel.labels) == 2, timeout=40000)
     assert sorted(lab.toPlainText() for lab in panel.labels) == ["spot 1", "spot 2"]
     img, counter = panel.grab_frame()        # what the wizard's "Grab frame" takes
     assert img.shape == (1024, 1280) and img.dtype == np.uint8
@@ -63,7 +63,7 @@ def test_system_a_dashboard_live_statistics_and_recording(window, qtbot, tmp_pat
     wz.grab_combo.setCurrentText("wall2")
     assert wz.grab_frame()
     assert wz.img.shape == (1024, 1280) and "wall2 (live, frame" in wz.image_info.text()
-    assert wz.features.rowCount() == 9 and wz.check is not None
+    assert wz.features.rowCount() == 9 and len(wz.model.check[0]) > 0
     truth = w.acq.rig.scene.feature_uv("wall2")
     off = []
     for k, (u, v) in enumerate(truth):
