@@ -34,7 +34,8 @@ def test_system_a_dashboard_live_statistics_and_recording(window, qtbot, tmp_pat
     d = w.system_a
     qtbot.waitUntil(lambda: d.samples >= 150 and d.misalignment_deg is not None
                     and d.table_values.get("pitch") is not None
-                    and d.table_values["pitch"].n >= 100, timeout=60000)
+                    and d.table_values["pitch"].n >= 100,
+                    timeout=120000)     # includes the worker's start on a loaded machine
     raw = dict(d.table_values)
     # raw errors carry the turntable base's misalignment, (1.5, -2, 1)' in the twin
     assert abs(raw["yaw"].mean) > 1.0
