@@ -22,7 +22,7 @@ from scipy.optimize import curve_fit, least_squares
 from core.far.chain import locate_lines
 from core.far.linecal import REFINEMENTS, calibrate_rig
 from core.far.linecam import locate
-from core.far.peaks import ESTIMATORS, find_peaks, simulate_lines
+from core.far.peaks import ESTIMATORS, centre_bound, find_peaks, simulate_lines
 from core.far.sim import FarConfig, make_rig, sample_points, simulate_far
 from core.stats import position_stats
 
@@ -153,31 +153,6 @@ def bench_chain(cycles=1000) -> str:
         "",
         f"Aim ≥ 10 000 frames/s (the boards' 10 kHz): {_verdict(F / t, F / c, 1e4, 'frames')}.",
     ])
-def _crlb_mu(u, amp, width, gain, read_noise, full_scale=4095.0, background=60.0):
-    """Cramér–Rao bound (px) on the centre from the unclipped samples of a
-    pixel-integrated Gaussian + background (a, μ, σ, b free), per frame."""
-    from scipy.special import erf
-    x = np.arange(-24.0, 25.0)
-    k = np.rint(u)
-
-    def model(p):
-        a, mu, s, b = (p[:, i:i + 1] for i in range(4))
-        ss, d = s * np.sqrt(2.0), x - mu
-        return b + a * 0.5 * (erf((d + 0.5) / ss) - erf((d - 0.5) / ss)) * np.sqrt(2 * np.pi) * s
-
-    p = np.column_stack([amp, u - k, width, np.full(len(u), background)])
-    y = model(p)
-    J = []
-    for i in range(4):
-        dp = np.zeros_like(p)
-        dp[:, i] = 1e-5 * np.maximum(1.0, np.abs(p[:, i]))
-        J.append((model(p + dp) - model(p - dp)) / (2 * dp[:, i:i + 1]))
-    J = np.stack(J, axis=1)                                       # (n, 4, w)
-    w = np.where(y < full_scale - 0.5, 1.0 / (y / gain + read_noise ** 2), 0.0)
-    F = (J * w[:, None, :]) @ J.transpose(0, 2, 1)
-    return np.sqrt(np.linalg.inv(F)[:, 1, 1])
-
-
 def saturated_table(n=3000, seed=21) -> str:
     """Peak location on clipped frames (12 bit), fit without the clipped samples against
     the centroid on the same frames and the Cramér–Rao bound; the same frames as
@@ -198,7 +173,7 @@ def saturated_table(n=3000, seed=21) -> str:
             fit, cen = find_peaks(S), find_peaks(S, "centroid")
             f32 = find_peaks(S.astype(np.float32))
             rms = [np.sqrt(np.mean((pk.u - u[pk.frame]) ** 2)) for pk in (fit, cen)]
-            bound = np.sqrt(np.mean(_crlb_mu(u, amp, width, gain, rn) ** 2))
+            bound = np.sqrt(np.mean(centre_bound(u, amp, width, gain, rn) ** 2))
             lines.append(f"| {over[0]}–{over[1]}× | {gain:g}, {rn:g} | "
                          f"{100 * fit.saturated.mean():.1f} % | {rms[0]:.4f} | {rms[1]:.4f} | "
                          f"{bound:.4f} | {np.max(np.abs(fit.u - f32.u)):.1e} px | "

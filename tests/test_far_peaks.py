@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from core.far.peaks import ESTIMATORS, find_peaks, simulate_lines
+from core.far.peaks import ESTIMATORS, centre_bound, find_peaks, simulate_lines
 
 USUAL = dict(amplitude=(1500.0, 3500.0), width=(1.6, 2.4))   # the simulator's LED
 
@@ -132,3 +132,22 @@ def test_saturated_peaks_are_fitted_leaving_the_clipped_samples_out():
     pk2 = find_peaks(s2)
     assert pk2.saturated.all()
     assert np.sqrt(np.mean((pk2.u - u2[pk2.frame]) ** 2)) < 0.009
+
+
+@pytest.mark.parametrize("gain, read_noise", [(1.0, 3.0), (4.0, 1.0)])
+def test_heavily_clipped_peaks_reach_the_cramer_rao_bound(gain, read_noise):
+    """2–6× over full scale the plateau is wide and the amplitude, extrapolated from the
+    flanks, grows like exp(½(plateau/σ)²): the fit must still converge to the bound of
+    the unclipped samples (within 5 %; 8 Gauss–Newton steps in ``a`` gave 1.29× at
+    4 e⁻/count)."""
+    rng = np.random.default_rng(31)
+    n = 3000
+    u = rng.uniform(20, 2027, n)
+    amp = rng.uniform(2.0, 6.0, n) * 4035
+    width = rng.uniform(1.6, 2.4, n)
+    s = simulate_lines(u, amp, width, gain=gain, read_noise=read_noise, rng=rng)
+    pk = find_peaks(s)
+    assert pk.saturated.all() and len(pk) == n
+    rms = np.sqrt(np.mean((pk.u - u) ** 2))
+    bound = np.sqrt(np.mean(centre_bound(u, amp, width, gain, read_noise) ** 2))
+    assert 0.95 * bound < rms < 1.05 * bound

@@ -27,8 +27,9 @@ pixels)``):
    ``full_scale``) a maximum at the ADC's full scale.  Such frames are flagged and
    located by a Gaussian + background fit to the *unclipped* samples around the
    plateau (inverse-variance weights for shot noise; start from a log-parabola
-   through the flanks).  On frames clipped 2–6× over full scale this reaches the
-   Cramér–Rao bound of those samples (0.012 px at 1 e⁻/count, 0.007 px at 4 e⁻/count)
+   through the flanks; Gauss–Newton in ln a, which the clipped top makes
+   exponential in σ).  On frames clipped 2–6× over full scale this reaches the
+   Cramér–Rao bound of those samples (0.012 px at 1 e⁻/count, 0.006 px at 4 e⁻/count)
    where the plateau centroid gave 0.077 px (``docs/benchmarks.md``).
 
 Pixel coordinates follow the project convention: 0 is the centre of the first pixel.
@@ -258,7 +259,8 @@ def _fit_clipped(raw, rows, k, run, level, bg, noise, h, iterations, estimator):
     a0 = (level - bg) * np.exp(np.minimum(0.5 * ((half_run + 0.5) / s0) ** 2, 5.0))
     # shot noise: a sample's variance grows with its signal (noise² at the background)
     wt = 1.0 / np.sqrt(noise[:, None] ** 2 * (1.0 + np.clip(Y, 0.0, None) / np.maximum(bg, 1.0)[:, None]))
-    u_fit, a_fit, s_fit, ok = _gauss_fit(Y, offs, use, mu0, a0, s0, max(iterations, 8), H, wt)
+    u_fit, a_fit, s_fit, ok = _gauss_fit(Y, offs, use, mu0, a0, s0, max(iterations, 8), H, wt,
+                                        log_amplitude=True)
     ok &= np.abs(u_fit - mu0) <= half_run + 1.0
     u = np.where(ok, centre + u_fit, centre + centroid)
     edge = (k == 0) | (k + run - 1 >= P - 1)
@@ -284,19 +286,28 @@ def _flank_sigma(Y, x, inside, clipped, mu0, noise):
     return np.where(enough & (s2 > 0.09) & np.isfinite(s2), np.sqrt(np.abs(s2)), np.nan)
 
 
-def _gauss_fit(Y, x, mask, mu0, a0, s0, iterations, h, weight=None):
+def _gauss_fit(Y, x, mask, mu0, a0, s0, iterations, h, weight=None, log_amplitude=False):
     """Gauss–Newton for ``y = a exp(−(x−μ)²/2σ²) + b`` per row over the samples in
-    ``mask``, each residual scaled by ``weight`` (1/σ of the sample; default 1)."""
+    ``mask``, each residual scaled by ``weight`` (1/σ of the sample; default 1).
+
+    ``log_amplitude``: iterate on ``ln a`` instead of ``a`` (steps limited to a factor
+    e).  A clipped top is extrapolated from its flanks, ``a`` grows like
+    ``exp(½(plateau/σ)²)`` with σ, and in ``a`` Gauss–Newton needs 40–80 iterations
+    where in ``ln a`` it needs 8 (``docs/benchmarks.md``, saturated frames)."""
     n = len(Y)
-    p = np.stack([a0, mu0, s0, np.zeros(n)], axis=1)      # a, μ, σ, b
+    a_start = np.log(np.maximum(a0, 1e-300)) if log_amplitude else a0
+    p = np.stack([a_start, mu0, s0, np.zeros(n)], axis=1)      # a (or ln a), μ, σ, b
     m = mask.astype(float) if weight is None else mask * weight
     for _ in range(iterations):
         a, mu, s, b = p[:, 0:1], p[:, 1:2], p[:, 2:3], p[:, 3:4]
+        if log_amplitude:
+            a = np.exp(np.minimum(a, 700.0))
         z = (x - mu) / s
         g = np.exp(-0.5 * z * z)
         r = (Y - (a * g + b)) * m
         gm = g * m
-        J = np.stack([gm, a * gm * z / s, a * gm * z * z / s, m], axis=1)    # (n, 4, w)
+        J = np.stack([a * gm if log_amplitude else gm, a * gm * z / s, a * gm * z * z / s, m],
+                     axis=1)                                                  # (n, 4, w)
         JtJ = J @ J.transpose(0, 2, 1)
         JtJ += 1e-9 * np.eye(4) * np.trace(JtJ, axis1=1, axis2=2)[:, None, None]
         Jtr = (J @ r[..., None])[..., 0]
@@ -306,14 +317,46 @@ def _gauss_fit(Y, x, mask, mu0, a0, s0, iterations, h, weight=None):
             dp = np.zeros_like(p)
         dp = np.where(np.isfinite(dp), dp, 0.0)
         dp[:, 1] = np.clip(dp[:, 1], -0.5, 0.5)
+        if log_amplitude:
+            dp[:, 0] = np.clip(dp[:, 0], -1.0, 1.0)
         p = p + dp
         p[:, 2] = np.clip(p[:, 2], 0.3, 2.0 * h)
+    if log_amplitude:
+        p[:, 0] = np.exp(np.minimum(p[:, 0], 700.0))
     # the brightest pixel of a wide, noisy image can sit > 1 px off its centre
     ok = (np.abs(p[:, 1]) <= 0.5 * h) & (p[:, 0] > 0) & np.all(np.isfinite(p), axis=1)
     return p[:, 1], p[:, 0], p[:, 2], ok
 
 
 # --------------------------------------------------------------------------- simulation
+
+
+def centre_bound(u, amplitude, width, gain=1.0, read_noise=3.0, full_scale=4095.0,
+                 background=60.0):
+    """Cramér–Rao bound (px) on the centre of each frame made by :func:`simulate_lines`
+    (pixel-integrated Gaussian + background, shot noise ``gain`` e⁻/count and
+    ``read_noise`` counts; ``a, μ, σ, b`` free) from its samples below ``full_scale``:
+    what any unbiased estimator can reach on a clipped frame."""
+    from scipy.special import erf
+    x = np.arange(-24.0, 25.0)
+    k = np.rint(u)
+
+    def model(p):
+        a, mu, s, b = (p[:, i:i + 1] for i in range(4))
+        ss, d = s * np.sqrt(2.0), x - mu
+        return b + a * 0.5 * (erf((d + 0.5) / ss) - erf((d - 0.5) / ss)) * np.sqrt(2 * np.pi) * s
+
+    p = np.column_stack([amplitude, u - k, width, np.full(len(u), background)])
+    y = model(p)
+    J = []
+    for i in range(4):
+        dp = np.zeros_like(p)
+        dp[:, i] = 1e-5 * np.maximum(1.0, np.abs(p[:, i]))
+        J.append((model(p + dp) - model(p - dp)) / (2 * dp[:, i:i + 1]))
+    J = np.stack(J, axis=1)                                       # (n, 4, w)
+    w = np.where(y < full_scale - 0.5, 1.0 / (y / gain + read_noise ** 2), 0.0)
+    F = (J * w[:, None, :]) @ J.transpose(0, 2, 1)
+    return np.sqrt(np.linalg.inv(F)[:, 1, 1])
 
 
 def simulate_lines(u, amplitude, width, pixels: int = 2048, background: float = 60.0,
