@@ -198,6 +198,11 @@ def test_record_session_is_atomic(tmp_path):
     assert list(tmp_path.iterdir()) == []
     with pytest.raises(InputError, match="does not exist"):
         record_session(tmp_path / "no" / "a.h5", "toy")
+    # the same output checks as every other written file (core.io.fileio.output_parent)
+    (tmp_path / "d.h5").mkdir()
+    with pytest.raises(InputError, match="existing directory"):
+        record_session(tmp_path / "d.h5", "toy")
+    assert [p.name for p in tmp_path.iterdir()] == ["d.h5"] and not any((tmp_path / "d.h5").iterdir())
 
 
 # --------------------------------------------------------------------------- statistics

@@ -37,6 +37,22 @@ os.umask(_UMASK)
 
 
 # --------------------------------------------------------------------------- writing
+def output_parent(path: str | os.PathLike, file: bool = False) -> Path:
+    """The existing directory that ``path`` (a file or directory to write) goes in; bad
+    input naming ``path`` when that directory does not exist (outputs never create their
+    parents: a typo in a path must not scatter directories), or with ``file`` when
+    ``path`` is an existing directory."""
+    path = Path(path)
+    if file and path.is_dir():
+        raise InputError("is an existing directory; give the name of a file to write",
+                         str(path))
+    directory = path.parent if str(path.parent) else Path(".")
+    if not directory.is_dir():
+        raise InputError(f"output directory {str(directory)!r} does not exist; create it first",
+                         str(path))
+    return directory
+
+
 @contextlib.contextmanager
 def atomic_write(path: str | os.PathLike, mode: str = "w", **kwargs) -> Iterator[io.IOBase]:
     """Open a temporary file beside ``path``; rename it onto ``path`` on success.
@@ -44,13 +60,7 @@ def atomic_write(path: str | os.PathLike, mode: str = "w", **kwargs) -> Iterator
     On any exception the temporary file is removed and ``path`` is untouched.
     """
     path = Path(path)
-    if path.is_dir():
-        raise InputError("is an existing directory; give the name of a file to write",
-                         str(path))
-    directory = path.parent if str(path.parent) else Path(".")
-    if not directory.is_dir():
-        raise InputError(f"output directory {str(directory)!r} does not exist; create it first",
-                         str(path))
+    directory = output_parent(path, file=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
     try:
         os.chmod(tmp, 0o666 & ~_UMASK)   # mkstemp makes 0600; outputs get the usual mode
