@@ -334,25 +334,19 @@ class Acquisition:
                 self.recording.sink(frames)
 
     def _far_pipeline(self, eng):
-        from devices.pipeline import FarPipeline
+        from devices.pipeline import FAR_UNITS, FarPipeline, far_located, far_reference, far_truth
 
         far_rig = self.rig.linecam_rig()
         if far_rig is None or eng.aligner is None or set(far_rig.names) - set(eng.devices):
             return None
-        scene = self.rig.scene
-        truth = scene.outer_leds if (far_rig is getattr(scene, "rig", 0)
-                                     and hasattr(scene, "outer_leds")) else None
+        truth = far_truth(self.rig, far_rig)
 
         def on_result(r: dict) -> None:
-            ok = (r["status"] == 0) & (r["led"] >= 0)
-            if ok.any():
-                res = {k: v[ok] for k, v in r.items()}
-                self._append("results", "far_points", res,
-                             {"led": "1", "n_cams": "1", "status": "1"})
+            res = far_located(r)
+            if res is not None:
+                self._append("results", "far_points", res, FAR_UNITS)
                 if truth is not None:
-                    P = truth(res["t"], res["led"])
-                    self._append("reference", "far_points", {"t": res["t"], "X": P[:, 0],
-                                                             "Y": P[:, 1], "Z": P[:, 2]})
+                    self._append("reference", "far_points", far_reference(res, truth))
             s = far_sample(r, truth)
             if s is not None:
                 self.post("sample", s)
@@ -367,26 +361,23 @@ class Acquisition:
         return fp
 
     def _near_pipeline(self, eng):
-        from devices.pipeline import NearPipeline
+        from devices.pipeline import NEAR_UNITS, NearPipeline, area_cameras, near_solved, near_truth
 
-        cams = [d.name for d in self.rig.devices if d.KIND in ("areacam", "sim-areacam", "replay")]
+        cams = area_cameras(self.rig)
         model = self.rig.area_camera_model()
         if not cams or model is None:
             return None
-        scene = self.rig.scene
-        pose = scene.pose if (model is getattr(scene, "camera", 0)
-                              and hasattr(scene, "pose")) else None
+        pose = near_truth(self.rig, model)
         cam = cams[0]
 
         def on_result(r: dict) -> None:
-            ok = r["status"] == 0
-            if not ok.any():
+            res = near_solved(r)
+            if res is None:
                 return
-            res = {k: v[ok] for k, v in r.items()}
             t = res["t"]
             pos = np.column_stack([res["X"], res["Y"], res["Z"]])
             att = np.column_stack([res["pitch"], res["yaw"], res["roll"]])
-            self._append("results", "near_pose", res, {"rms_px": "px", "status": "1"})
+            self._append("results", "near_pose", res, NEAR_UNITS)
             k = len(t)
             pos_err = np.full((k, 3), np.nan)
             att_truth = np.full((k, 3), np.nan)

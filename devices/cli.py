@@ -74,27 +74,24 @@ def _far_pipeline(rig, eng, rec, errors: list):
 
     Results go to ``results/far_points``; on a simulated rig the true LED positions at
     the same times go to ``reference/far_points`` and the errors to ``errors``."""
-    from devices.pipeline import FarPipeline
+    from devices.pipeline import FAR_UNITS, FarPipeline, far_located, far_reference, far_truth
 
     far_rig = rig.linecam_rig()
     if far_rig is None or eng.aligner is None or set(far_rig.names) - set(eng.devices):
         return None
-    truth = getattr(rig.scene, "outer_leds", None) if far_rig is getattr(rig.scene, "rig", 0) \
-        else None
+    truth = far_truth(rig, far_rig)
 
     def on_result(r: dict) -> None:
-        ok = (r["status"] == 0) & (r["led"] >= 0)
-        if not ok.any():
+        res = far_located(r)
+        if res is None:
             return
-        res = {k: v[ok] for k, v in r.items()}
         if rec is not None:
-            rec.append("results", "far_points", res, units={"led": "1", "n_cams": "1",
-                                                            "status": "1"})
+            rec.append("results", "far_points", res, units=FAR_UNITS)
         if truth is not None:
-            P = truth(res["t"], res["led"])
+            ref = far_reference(res, truth)
             if rec is not None:
-                rec.append("reference", "far_points", {"t": res["t"], "X": P[:, 0],
-                                                       "Y": P[:, 1], "Z": P[:, 2]})
+                rec.append("reference", "far_points", ref)
+            P = np.column_stack([ref["X"], ref["Y"], ref["Z"]])
             errors.append((np.column_stack([res["X"], res["Y"], res["Z"]]) - P, P))
 
     fp = FarPipeline(far_rig, on_result)
@@ -106,21 +103,20 @@ def _near_pipeline(rig, eng, rec, errors: list, tilt_names: list):
     """Pose from the area camera when its model is known: ``results/near_pose``; truth
     (simulated rig) in ``reference/near_pose``; the tilt sensor's pitch and roll in
     ``reference/near_pose_tilt`` (the paper's §5.2 comparison)."""
-    from devices.pipeline import NearPipeline
+    from devices.pipeline import NEAR_UNITS, NearPipeline, area_cameras, near_solved, near_truth
 
-    cams = [d.name for d in rig.devices if d.KIND in ("areacam", "sim-areacam", "replay")]
+    cams = area_cameras(rig)
     model = rig.area_camera_model()
     if not cams or model is None:
         return None
-    pose = getattr(rig.scene, "pose", None) if model is getattr(rig.scene, "camera", 0) else None
+    pose = near_truth(rig, model)
 
     def on_result(r: dict) -> None:
-        ok = r["status"] == 0
-        if not ok.any():
+        res = near_solved(r)
+        if res is None:
             return
-        res = {k: v[ok] for k, v in r.items()}
         if rec is not None:
-            rec.append("results", "near_pose", res, units={"rms_px": "px", "status": "1"})
+            rec.append("results", "near_pose", res, units=NEAR_UNITS)
         if pose is not None:
             e, _, c = pose(res["t"])
             if rec is not None:

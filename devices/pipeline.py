@@ -25,6 +25,58 @@ from core.far.chain import locate_lines
 from core.far.linecam import OK, LineRig
 from core.geometry.attitude import Attitude, Pose
 
+#: units of the live result groups ``results/far_points`` and ``results/near_pose`` (beyond
+#: the session layer's defaults)
+FAR_UNITS = {"led": "1", "n_cams": "1", "status": "1"}
+NEAR_UNITS = {"rms_px": "px", "status": "1"}
+#: device kinds whose frames are area-camera images for :class:`NearPipeline`
+AREA_CAMERA_KINDS = ("areacam", "sim-areacam", "replay")
+
+
+def far_located(r: dict) -> dict | None:
+    """The rows of a :class:`FarPipeline` result with a located LED of known strobe slot
+    (what ``results/far_points`` records); None when there is none."""
+    ok = (r["status"] == OK) & (r["led"] >= 0)
+    return {k: v[ok] for k, v in r.items()} if ok.any() else None
+
+
+def near_solved(r: dict) -> dict | None:
+    """The rows of a :class:`NearPipeline` result with a solved pose (what
+    ``results/near_pose`` records); None when there is none."""
+    from core.near.pnp import OK as POSE_OK
+
+    ok = r["status"] == POSE_OK
+    return {k: v[ok] for k, v in r.items()} if ok.any() else None
+
+
+def far_truth(rig, far_rig: LineRig) -> Callable | None:
+    """The true outer-LED positions ``(t, led) → (k, 3)`` mm when ``rig`` is the simulated
+    rig whose scene is seen through ``far_rig`` (its own line cameras); else None."""
+    scene = rig.scene
+    if far_rig is getattr(scene, "rig", 0) and hasattr(scene, "outer_leds"):
+        return scene.outer_leds
+    return None
+
+
+def near_truth(rig, model) -> Callable | None:
+    """The true target pose ``t → (euler (k, 3) rad, R, centre (k, 3) mm)`` when ``rig``
+    is the simulated rig whose scene is seen through the camera ``model``; else None."""
+    scene = rig.scene
+    if model is getattr(scene, "camera", 0) and hasattr(scene, "pose"):
+        return scene.pose
+    return None
+
+
+def far_reference(res: dict, truth: Callable) -> dict:
+    """``reference/far_points``: the true positions of the LEDs of ``res`` at its times."""
+    P = truth(res["t"], res["led"])
+    return {"t": res["t"], "X": P[:, 0], "Y": P[:, 1], "Z": P[:, 2]}
+
+
+def area_cameras(rig) -> list[str]:
+    """Names of the rig's area cameras (devices of :data:`AREA_CAMERA_KINDS`)."""
+    return [d.name for d in rig.devices if d.KIND in AREA_CAMERA_KINDS]
+
 
 class FarPipeline:
     def __init__(self, rig: LineRig, on_result: Callable[[dict], None] | None = None,
