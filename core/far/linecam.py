@@ -26,6 +26,9 @@ Public API (used by the near segment's segmented tracker and the devices):
 * :func:`locate` — 3-D points from an ``(N, C)`` array of pixel observations (NaN =
   not seen), vectorised over ``N``; returns a :class:`Located` with the points, the
   per-point status, residual, number of cameras and predicted uncertainty.
+
+Length (over 400 lines): one model and its solve (seed 001 §3.1) — the camera, the rig,
+their file records with the contract's checks, and the vectorised position solve.
 """
 
 from __future__ import annotations

@@ -8,6 +8,10 @@ the same directory and renamed, so a failed command never leaves a partial file.
 
 Every problem is raised as :class:`core.io.errors.InputError` naming the file and,
 where it applies, the line.
+
+Length (over 400 lines): the contract's one reader and one writer of every text format
+(CSV tables, JSON records) with all their checks; splitting would part each reader from
+the checks it shares with the others.
 """
 
 from __future__ import annotations

@@ -26,6 +26,9 @@ Method
    ``ambiguity_chi2 · σ²``; there, while tracking, the candidate closer to the previous
    frame's attitude is kept.
 5. Covariance ``σ² (JᵀJ)⁻¹`` at the solution, and the RMS reprojection error.
+
+Length (over 400 lines): one estimation problem (planar P4P, seed 001 §4) — the linear
+start, the LM refinement, the planar ambiguity and the covariance, vectorised over frames.
 """
 
 from __future__ import annotations

@@ -18,6 +18,9 @@ size and a kill before the next flush would leave the index pointing at the old
 size.  Narrow per-sample columns have no filter: HDF5 rewrites their last chunk in
 place, so flushed rows stay valid.  A kill therefore loses the rows since the last
 flush plus, in groups with raw lines, less than one chunk (256 lines of 2048 px).
+
+Length (over 400 lines): one class, the crash-safe writer of the session layout; its
+flush, chunking and close logic only make sense together.
 """
 
 from __future__ import annotations
