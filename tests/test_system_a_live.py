@@ -24,10 +24,24 @@ def _cli(*args, timeout=300):
                           capture_output=True, text=True, timeout=timeout)
 
 
+#: the built-in rig at a rate this shared machine carries even under the whole test
+#: suite's load (the rig's own 50 fps is measured by `make bench`, "System A live": a
+#: test asserts what is computed, not how fast this machine is today)
+LIVE_FPS, LIVE_S = 25, 8
+
+
 @pytest.fixture(scope="module")
 def live(tmp_path_factory):
-    out = tmp_path_factory.mktemp("system_a") / "run"
-    r = _cli("acquire", str(SYSTEM_A_RIG), "--seconds", "6", "-o", str(out))
+    tmp = tmp_path_factory.mktemp("system_a")
+    raw = json.loads(SYSTEM_A_RIG.read_text())
+    for c in raw["beams"]["cameras"].values():
+        c["calibration"] = str((SYSTEM_A_RIG.parent / c["calibration"]).resolve())
+    for n in ("wall1", "wall2"):
+        raw["devices"][n]["fps"] = LIVE_FPS
+    rig = tmp / "rig_system_a.json"
+    rig.write_text(json.dumps(raw))
+    out = tmp / "run"
+    r = _cli("acquire", str(rig), "--seconds", str(LIVE_S), "-o", str(out))
     assert r.returncode == 0, r.stderr
     return out, r
 
@@ -39,7 +53,7 @@ def test_live_session_attitude_within_a_minute_of_the_turntable(live):
     assert set(s.calibrations) >= {"wall1", "wall2"}
     assert s.calibrations["wall1"]["kind"] == "plane-camera"
     n = len(s.results["attitude"]["t"])
-    assert n >= 150                                   # 100 fps nominal, a loaded machine
+    assert n >= 0.9 * LIVE_FPS * LIVE_S
     assert len(s.reference["attitude"]["t"]) >= 200   # the turntable at 200 Hz
     st = s.statistics["groups"]["attitude"]["attitude"]
     for axis in ("pitch", "yaw", "roll"):
