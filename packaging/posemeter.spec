@@ -124,8 +124,10 @@ cli_script = _entry_script("posemeter", [])
 gui_script = _entry_script("posemeter_gui", ["gui"])
 two_programs = is_win or is_darwin          # the console/GUI split
 
+# serial: pyserial finds the handler of a URL scheme (socket://, loop://, rfc2217://, the
+# simulated twins' transport) by importing serial.urlhandler.protocol_<scheme> at run time
 hidden = (collect_submodules("core") + collect_submodules("devices")
-          + collect_submodules("app"))
+          + collect_submodules("app") + collect_submodules("serial"))
 datas = [(str(ROOT / "resources"), "resources")]
 for dist in ("posemeter",):                 # version and licence for the About dialog
     try:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 import subprocess
 import sys
 import tarfile
@@ -26,7 +27,7 @@ sys.path.insert(0, str(ROOT / "packaging"))
 import bundle as bundle_build  # noqa: E402  (packaging/bundle.py)
 
 pytestmark = pytest.mark.slow
-GUI_QUIT_S = 2
+GUI_QUIT_S = 5          # long enough for every simulated device to connect, even under load
 
 
 @pytest.fixture(scope="module")
@@ -106,6 +107,27 @@ def test_demo_beams_and_report(built):
     assert r.stderr.startswith("posemeter: error: ")
 
 
+def test_acquire_reaches_the_simulated_devices(built):
+    """The engine over the simulated twins: child processes started with the bundle's own
+    executable (``posemeter -m devices.sim_server``), talked to through pyserial URLs
+    (whose handlers pyserial imports by name at run time)."""
+    out = built["home"] / "acquire"
+    r = _run(built, "acquire", "--seconds", "3", "-o", out)
+    assert r.returncode == 0, (r.stdout[-2000:], r.stderr[-3000:])
+    assert "not known" not in r.stdout + r.stderr
+    r = _run(built, "report", out / "session.h5")
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "posemeter session report" in r.stdout
+
+
+def _device_states(log: str) -> dict[str, list[str]]:
+    """device name -> the states it went through, from the log's state lines."""
+    states: dict[str, list[str]] = {}
+    for m in re.finditer(r"device (\S+) state: (\w+) -> (\w+)", log):
+        states.setdefault(m.group(1), [m.group(2)]).append(m.group(3))
+    return states
+
+
 def test_gui_opens_and_quits_by_itself(built):
     r = _run(built, "gui", timeout=180, POSEMETER_QUIT_AFTER=str(GUI_QUIT_S))
     assert r.returncode == 0, r.stderr[-3000:]
@@ -114,3 +136,9 @@ def test_gui_opens_and_quits_by_itself(built):
     text = log.read_text()
     assert "(bundle)" in text and "start: posemeter" in text
     assert "window shown" in text and "exit" in text
+    # every device of the default simulated rig connected and streamed (not just retried)
+    states = _device_states(text)
+    assert len(states) >= 2, text[-3000:]
+    for name, seq in states.items():
+        assert "streaming" in seq, f"device {name} never streamed: {seq}\n{text[-3000:]}"
+    assert "not known" not in text
