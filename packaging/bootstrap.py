@@ -54,6 +54,8 @@ XCB_LIBS = {
     "libxcb-xinerama.so.0": "libxcb-xinerama0",
     "libX11-xcb.so.1": "libx11-xcb1",
 }
+#: program → Debian package; what PyInstaller runs on Linux (the bundle steps only)
+BUILD_TOOLS = {"objdump": "binutils", "objcopy": "binutils", "ldd": "libc-bin"}
 
 
 def log(msg: str) -> None:
@@ -68,8 +70,12 @@ def missing_libs(libs: dict[str, str]) -> list[str]:
     return sorted({pkg for lib, pkg in libs.items() if lib not in out})
 
 
-def ensure_system_libs(libs: dict[str, str]) -> None:
-    pkgs = missing_libs(libs)
+def missing_tools(tools: dict[str, str]) -> list[str]:
+    return sorted({pkg for exe, pkg in tools.items() if shutil.which(exe) is None})
+
+
+def ensure_system_libs(libs: dict[str, str], tools: dict[str, str] | None = None) -> None:
+    pkgs = sorted(set(missing_libs(libs)) | set(missing_tools(tools or {})))
     if not pkgs:
         return
     if not shutil.which("apt-get") or os.geteuid() != 0:
@@ -142,12 +148,12 @@ def main(argv: list[str]) -> int:
         # tests marked slow (the bundle build) are deselected by pyproject's addopts
         return run([str(venv_python()), "-m", "pytest", *rest], env=env)
     if step == "bundle":
-        ensure_system_libs(QT_LIBS)
+        ensure_system_libs(QT_LIBS, BUILD_TOOLS)
         ensure_venv("bundle,report")
         # the build itself: packaging/bundle.py build() (also used by tests/test_bundle.py)
         return run([str(venv_python()), "packaging/bundle.py", *rest])
     if step == "bundle-test":
-        ensure_system_libs(QT_LIBS)
+        ensure_system_libs(QT_LIBS, BUILD_TOOLS)
         ensure_venv("test,report,bundle")
         env = dict(os.environ, QT_QPA_PLATFORM="offscreen")
         return run([str(venv_python()), "-m", "pytest", "-m", "slow", "tests/test_bundle.py",
