@@ -158,6 +158,60 @@ def clean_env(home: Path) -> dict[str, str]:
     return env
 
 
+HIDE_SCRIPT = """set -e
+for d in "$@"; do
+  [ "$d" = -- ] && break
+  if [ -d "$d" ]; then mount -t tmpfs -o ro,size=1k none "$d"
+  elif [ -e "$d" ]; then mount --bind /dev/null "$d"; fi
+done
+while [ "$1" != -- ]; do shift; done
+shift
+exec "$@"
+"""
+
+
+def python_places() -> list[Path]:
+    """What a bundle must not need: every Python interpreter on PATH (the caller's and the
+    clean one), this interpreter and its venv, their standard libraries, the source tree."""
+    import shutil as _sh
+    ver = f"python{sys.version_info.major}.{sys.version_info.minor}"
+    places = {ROOT}
+    for prefix in {sys.prefix, sys.base_prefix, sys.exec_prefix, "/usr", "/usr/local"}:
+        places |= {Path(prefix) / "lib" / ver, Path(prefix) / "lib" / "python3"}
+    if sys.prefix != sys.base_prefix:
+        places.add(Path(sys.prefix))                    # the venv (.venv) itself
+    paths = os.environ.get("PATH", "").split(os.pathsep) + ["/usr/local/bin", "/usr/bin", "/bin"]
+    for d in paths:
+        for name in ("python", "python3", ver):
+            found = _sh.which(name, path=d) if d else None
+            if found:
+                places.add(Path(found))
+    for exe in (sys.executable, getattr(sys, "_base_executable", "")):
+        if exe:
+            places |= {Path(exe), Path(exe).resolve()}
+    # a tmpfs on a folder hides what is below it: keep only the outermost of nested places
+    keep = sorted(p for p in places if p.exists())
+    return [p for p in keep
+            if not any(q != p and q.is_dir() and p.is_relative_to(q) for q in keep)]
+
+
+def without_python() -> list[str] | None:
+    """A command prefix that runs a program in a private mount namespace where
+    :func:`python_places` are empty (folders: an empty tmpfs; files: /dev/null), so a
+    bundle that still reached for a Python of the machine fails.  Only the new
+    namespace sees this (other programs are untouched).  ``None`` when that cannot be
+    done here (not root, or no ``unshare``)."""
+    import shutil as _sh
+    if not hasattr(os, "geteuid") or os.geteuid() != 0 or _sh.which("unshare") is None:
+        return None
+    probe = subprocess.run(["unshare", "-m", "--propagation", "private", "true"],
+                           capture_output=True)
+    if probe.returncode != 0:
+        return None
+    return ["unshare", "-m", "--propagation", "private", "sh", "-c", HIDE_SCRIPT, "sh",
+            *map(str, python_places()), "--"]
+
+
 def time_version(exe: Path, env: dict[str, str]) -> float:
     t0 = time.perf_counter()
     subprocess.run([str(exe), "--version"], env=env, check=True, capture_output=True)

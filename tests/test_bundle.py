@@ -7,7 +7,10 @@ building one (its tarball is then not checked).
 
 The clean environment: ``PATH=/usr/local/bin:/usr/bin:/bin`` (no ``.venv``), no
 ``PYTHONPATH``, ``HOME`` and ``XDG_DATA_HOME`` in the temporary folder, the working
-directory outside the source tree.
+directory outside the source tree.  As root (CI, this machine) every command also runs in
+a private mount namespace where no Python exists: the machine's interpreters, their
+standard libraries, ``.venv`` and the source tree are hidden (``bundle.without_python``).
+The built bundle is run from its unpacked tarball, the file a lab PC receives.
 """
 
 from __future__ import annotations
@@ -35,21 +38,36 @@ def built(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("bundle")
     given = os.environ.get("POSEMETER_BUNDLE")
     if given:
-        folder, tarball = Path(given).resolve(), None
+        folder, tarball, run_from = Path(given).resolve(), None, Path(given).resolve()
     else:
         b = bundle_build.build(tmp / "dist", tmp / "work", quiet=True)
         folder, tarball = b.folder, b.tarball
+        with tarfile.open(tarball) as tf:              # what the lab PC gets
+            tf.extractall(tmp / "unpacked", filter="tar")
+        run_from = tmp / "unpacked" / "posemeter"
     home = tmp / "home"
     home.mkdir()
     env = bundle_build.clean_env(home)
-    return {"folder": folder, "exe": folder / "posemeter", "tarball": tarball,
-            "env": env, "home": home, "work": tmp}
+    return {"folder": folder, "exe": run_from / "posemeter", "tarball": tarball,
+            "env": env, "home": home, "work": tmp, "prefix": bundle_build.without_python()}
 
 
 def _run(built, *args, timeout=600, **env):
-    return subprocess.run([str(built["exe"]), *map(str, args)], cwd=built["home"],
-                          env=dict(built["env"], **env), capture_output=True, text=True,
-                          timeout=timeout)
+    return subprocess.run([*(built["prefix"] or []), str(built["exe"]), *map(str, args)],
+                          cwd=built["home"], env=dict(built["env"], **env),
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def test_no_python_is_reachable_from_the_bundle(built):
+    if built["prefix"] is None:
+        pytest.skip("not root or no unshare: only PATH/PYTHONPATH are cleaned")
+    for cmd in (["python3", "-c", "0"], [sys.executable, "-c", "0"]):
+        r = subprocess.run([*built["prefix"], *cmd], cwd=built["home"], env=built["env"],
+                           capture_output=True, text=True, timeout=60)
+        assert r.returncode != 0, cmd
+    r = subprocess.run([*built["prefix"], "ls", "-A", str(ROOT)], env=built["env"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0 and r.stdout == "", "the source tree is still visible"
 
 
 def test_clean_environment_has_no_python_of_ours(built):
