@@ -1,7 +1,7 @@
 """The release build: a PyInstaller one-folder bundle, its tarball and SHA-256.
 
     python packaging/bundle.py [--dist DIR] [--work DIR]    # build (default dist/, build/)
-    python packaging/bundle.py measure [DIR] [--runs N] [--cold]   # size, start-up times
+    python packaging/bundle.py measure [DIR] [--runs N] [--cold] [--exe P]   # size, start-up
 
 ``python3 packaging/bootstrap.py bundle`` (``make bundle``) installs the ``bundle`` extra
 (PyInstaller) into ``.venv`` and runs :func:`build` there.  It writes
@@ -212,17 +212,25 @@ def without_python() -> list[str] | None:
             *map(str, python_places()), "--"]
 
 
-def time_version(exe: Path, env: dict[str, str]) -> float:
-    t0 = time.perf_counter()
+def _children_cpu() -> float:
+    import resource
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def time_version(exe: Path, env: dict[str, str]) -> tuple[float, float]:
+    """(wall, CPU seconds) of ``posemeter --version``."""
+    c0, t0 = _children_cpu(), time.perf_counter()
     subprocess.run([str(exe), "--version"], env=env, check=True, capture_output=True)
-    return time.perf_counter() - t0
+    return time.perf_counter() - t0, _children_cpu() - c0
 
 
-def time_window(exe: Path, env: dict[str, str], timeout: float = 180) -> tuple[float, float]:
-    """(seconds until the window is shown, total seconds until exit 0) of
-    ``posemeter gui`` with ``POSEMETER_QUIT_AFTER=0``."""
+def time_window(exe: Path, env: dict[str, str], timeout: float = 180
+                ) -> tuple[float, float, float]:
+    """(seconds until the window is shown, total seconds until exit 0, CPU seconds of
+    the process up to its exit) of ``posemeter gui`` with ``POSEMETER_QUIT_AFTER=0``."""
     env = dict(env, POSEMETER_QUIT_AFTER="0")
-    t0 = time.perf_counter()
+    c0, t0 = _children_cpu(), time.perf_counter()
     p = subprocess.Popen([str(exe), "gui"], env=env, stdout=subprocess.DEVNULL,
                          stderr=subprocess.PIPE, text=True)
     shown = None
@@ -234,7 +242,7 @@ def time_window(exe: Path, env: dict[str, str], timeout: float = 180) -> tuple[f
     total = time.perf_counter() - t0
     if code != 0 or shown is None:
         raise SystemExit(f"bundle: posemeter gui exited {code}, window shown: {shown}")
-    return shown, total
+    return shown, total, _children_cpu() - c0
 
 
 def drop_caches() -> bool:
@@ -247,11 +255,13 @@ def drop_caches() -> bool:
         return False
 
 
-def measure(folder: Path, runs: int = 5, cold: bool = False) -> dict[str, object]:
+def measure(folder: Path, runs: int = 5, cold: bool = False,
+            exe: Path | None = None) -> dict[str, object]:
     """Size, and start-up times in a clean environment: the first run (after emptying the
     page cache when ``cold``; root only, it slows every other program for a while) and
-    the median of ``runs`` warm runs."""
-    exe = folder / NAME
+    the median of ``runs`` warm runs, wall and CPU.  ``exe`` another ``posemeter`` to
+    time the same way (e.g. ``.venv/bin/posemeter``, for comparison)."""
+    exe = Path(exe) if exe else folder / NAME
     home = Path(os.environ.get("TMPDIR", "/tmp")) / f"posemeter-measure-{os.getpid()}"
     home.mkdir(parents=True, exist_ok=True)
     env = clean_env(home)
@@ -262,12 +272,19 @@ def measure(folder: Path, runs: int = 5, cold: bool = False) -> dict[str, object
     v_warm = [time_version(exe, env) for _ in range(runs)]
     w_warm = [time_window(exe, env) for _ in range(runs)]
     shutil.rmtree(home, ignore_errors=True)
-    return {"size_mb": folder_size(folder) / 1e6, "page_cache_dropped": cold and cold_w,
-            "version_first_s": v_first, "version_warm_median_s": statistics.median(v_warm),
+    med = statistics.median
+    return {"executable": str(exe),
+            "size_mb": folder_size(folder) / 1e6 if exe == folder / NAME else float("nan"),
+            "page_cache_dropped": cold and cold_w,
+            "version_first_s": v_first[0], "version_first_cpu_s": v_first[1],
+            "version_warm_median_s": med(v[0] for v in v_warm),
+            "version_warm_cpu_median_s": med(v[1] for v in v_warm),
             "window_first_s": w_first[0], "window_first_exit_s": w_first[1],
-            "window_warm_median_s": statistics.median(w[0] for w in w_warm),
-            "window_warm_exit_median_s": statistics.median(w[1] for w in w_warm),
-            "runs": runs}
+            "window_first_cpu_s": w_first[2],
+            "window_warm_median_s": med(w[0] for w in w_warm),
+            "window_warm_exit_median_s": med(w[1] for w in w_warm),
+            "window_warm_cpu_median_s": med(w[2] for w in w_warm),
+            "runs": runs, "load_average": " ".join(f"{x:.1f}" for x in os.getloadavg())}
 
 
 def main(argv: list[str]) -> int:
@@ -277,8 +294,9 @@ def main(argv: list[str]) -> int:
         ap.add_argument("--runs", type=int, default=5)
         ap.add_argument("--cold", action="store_true",
                         help="empty the page cache before the first runs (root)")
+        ap.add_argument("--exe", help="time this posemeter instead (e.g. .venv/bin/posemeter)")
         a = ap.parse_args(argv[1:])
-        for k, v in measure(Path(a.folder), a.runs, a.cold).items():
+        for k, v in measure(Path(a.folder), a.runs, a.cold, a.exe).items():
             print(f"{k:28s} {v:.2f}" if isinstance(v, float) else f"{k:28s} {v}")
         return 0
     ap = argparse.ArgumentParser(prog="bundle.py", description=__doc__.splitlines()[0])
