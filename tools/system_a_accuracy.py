@@ -14,10 +14,10 @@ import sys
 
 import numpy as np
 
-from core.geometry.rotation import euler_to_matrix
+from core.geometry.attitude import Attitude
 from core.stats import attitude_report
-from core.system_a.chain import measure_attitude, rig_from_dict
-from core.system_a.planecal import Features, calibrate_plane
+from core.system_a.chain import calibrate_wall, measure_attitude, rig_from_dict
+from core.system_a.planecal import Features
 from core.system_a.sim import rig_record, simulate_beams
 
 
@@ -25,17 +25,16 @@ def one(seed: int):
     """One simulated rig: each wall calibrated from its nine points (model chosen on the check
     points), the sweep measured by the System A chain, errors against the turntable."""
     sim = simulate_beams(seed)
-    cals = {}
+    records, chk, methods = {}, [], []
     for w in sim.walls:
         f = Features(w.feature_ids, w.feature_uv, w.feature_xy,
                      tuple(tuple(s.split(";")) for s in w.feature_lines))
-        cals[w.name] = calibrate_plane(f, sim.config.image_size, check=(w.check_uv, w.check_xy))
-    chk = [c.record["methods"][c.record["mapping"]]["check"]["max_mm"] for c in cals.values()]
-    methods = [{k: v["check"]["max_mm"] for k, v in c.record["methods"].items()}
-               for c in cals.values()]
-    rig = rig_from_dict(rig_record(sim), {n: c.record for n, c in cals.items()})
-    m = measure_attitude(rig, sim.spots_uv)
-    rep = attitude_report(m.R[m.valid], euler_to_matrix(sim.table_angles[m.valid]))
+        cal = calibrate_wall(f, sim.config.image_size, check=(w.check_uv, w.check_xy))
+        records[w.name] = cal.record
+        chk.append(cal.record["methods"][cal.record["mapping"]]["check"]["max_mm"])
+        methods.append({k: v["check"]["max_mm"] for k, v in cal.record["methods"].items()})
+    m = measure_attitude(rig_from_dict(rig_record(sim), records), sim.spots_uv)
+    rep = attitude_report(m.R[m.valid], Attitude(sim.table_angles[m.valid]).as_matrix())
     return chk, methods, rep["aligned"]
 
 

@@ -93,7 +93,8 @@ def stream_rows(s: Session) -> list[dict]:
         row = {"group": g, "rows": n, "columns": ", ".join(
             f"{c}{'' if len(sh) == 1 else '[' + '×'.join(map(str, sh[1:])) + ']'}"
             f" ({s.unit('streams', g, c) or '-'})" for c, sh in shapes.items()),
-            "span_s": float("nan"), "rate_hz": float("nan"), "missing_frames": None}
+            "span_s": float("nan"), "rate_hz": float("nan"), "missing_frames": None,
+            "every": int(getattr(s, "record_every", {}).get(key, 1))}
         t = cols.get("t")
         if t is not None and n > 1 and np.issubdtype(t.dtype, np.number):
             span = float(np.nanmax(t) - np.nanmin(t))
@@ -102,7 +103,11 @@ def stream_rows(s: Session) -> list[dict]:
         fr = cols.get("frame")
         if fr is not None and n > 1 and np.issubdtype(fr.dtype, np.integer):
             d = np.diff(fr.astype(np.int64))
-            row["missing_frames"] = int(np.sum(d[d > 1] - 1))
+            k = row["every"]
+            # a thinned stream keeps the frames whose counter is a multiple of k: steps of
+            # k are by design; a longer step lost (step // k − 1) frames it would have kept
+            row["missing_frames"] = int(np.sum(d[d > 1] - 1)) if k == 1 else \
+                int(np.sum(d[d > k] // k - 1))
             if row["span_s"] > 0:    # the device's frame rate, whatever was lost
                 row["rate_hz"] = float(fr[-1] - fr[0]) / row["span_s"]
         out.append(row)
