@@ -34,6 +34,9 @@ VERSION = re.search(r'__version__\s*=\s*"([^"]+)"',
 QT_PLUGINS = {
     "platforms": {"xcb", "offscreen", "minimal", "windows", "cocoa"},
     "imageformats": {"jpeg", "gif", "ico", "svg"},
+    # the native widget look; PySide6 ships these on Windows and macOS only (Linux
+    # wheels have no styles plugins: nothing is collected there).  Not tested here.
+    "styles": {"modernwindowsstyle", "windowsvistastyle", "macstyle"},
 }
 #: never in the bundle: test and benchmark code, build tools, GUI toolkits we do not use
 EXCLUDES = [

@@ -3,7 +3,8 @@
 Marked ``slow`` (a build takes minutes of CPU): deselected by the normal test command,
 run by ``make bundle-test`` (``pytest -m slow tests/test_bundle.py``).  With
 ``POSEMETER_BUNDLE=DIR/posemeter`` the tests check an existing bundle folder instead of
-building one (its tarball is then not checked).
+building one (its tarball is then not checked; it must be built from this tree, or
+``test_every_command_answers_help`` finds the commands it lacks).
 
 The clean environment: ``PATH=/usr/local/bin:/usr/bin:/bin`` (no ``.venv``), no
 ``PYTHONPATH``, ``HOME`` and ``XDG_DATA_HOME`` in the temporary folder, the working
@@ -123,6 +124,35 @@ def test_demo_beams_and_report(built):
     r = _run(built, "report", out / "attitude.csv")   # not a session: the contract's exit 2
     assert r.returncode == 2
     assert r.stderr.startswith("posemeter: error: ")
+
+
+def test_report_plots_export_and_replay(built):
+    """The commands that load more at run time: matplotlib (report -o), CSV export,
+    the replay pipeline."""
+    out = built["home"] / "beams2"
+    r = _run(built, "demo", "beams", "-o", out)
+    assert r.returncode == 0, r.stderr[-3000:]
+    session = out / "session.h5"
+    r = _run(built, "report", session, "-o", out / "report.html")
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert (out / "report.html").read_text().count("data:image/png") >= 3
+    r = _run(built, "report", session, "-o", out / "plots")
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert len(list((out / "plots").glob("*.png"))) >= 3
+    r = _run(built, "export", session, "-o", out / "csv")
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert (out / "csv" / "results_attitude.csv").read_text().count("\n") > 1000
+    r = _run(built, "replay", session, "-o", out / "replayed.h5")
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert (out / "replayed.h5").is_file()
+
+
+def test_every_command_answers_help(built):
+    from app.cli import COMMANDS
+    for cmd in COMMANDS:
+        r = _run(built, *cmd.path, "--help", timeout=120)
+        assert r.returncode == 0, (cmd.path, r.stderr[-2000:])
+        assert r.stdout.startswith("usage: posemeter " + " ".join(cmd.path)), cmd.path
 
 
 def test_acquire_reaches_the_simulated_devices(built):
