@@ -121,6 +121,8 @@ class MainWindow(QMainWindow):
         self.device_tabs.currentChanged.connect(self._view_changed)
 
         self._build_toolbar()
+        from app import shortcuts
+        shortcuts.install(self)             # Acquisition menu, keys, Help ▸ Keyboard shortcuts
         self.status = QLabel("stopped")
         self.statusBar().addWidget(self.status, 1)
         self.rec_status = QLabel("")
