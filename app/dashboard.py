@@ -17,7 +17,7 @@ import time
 import numpy as np
 import pyqtgraph as pg
 from PySide6.QtCore import Qt
-from PySide6.QtGui import QFont
+from PySide6.QtGui import QFont, QFontMetrics
 from PySide6.QtWidgets import (
     QComboBox,
     QGridLayout,
@@ -41,16 +41,37 @@ ATT_AXES = ("pitch", "yaw", "roll")
 REFERENCES = {"tilt": "tilt sensor (pitch, roll)", "truth": "simulation truth (all axes)"}
 
 
+#: a segment counts as active this long (s) after its last sample reached the GUI (a
+#: loaded machine delivers in bursts; 0.5 s made the label flicker to "none")
+SEGMENT_HOLD_S = 1.5
+#: the statistics table's rows (one column per error)
+STAT_ROWS = ("n", "mean", "1σ", "max |e|")
 #: a step in time larger than this (s) is not bridged by a curve (segment changes, stops)
 GAP_S = 1.0
+
+
+def _key(entries) -> str:
+    """The curves' key as coloured text, ``entries`` = (name, colour, dashed)."""
+    return "&nbsp;&nbsp;".join(
+        f"<span style='color:{c}'>{'┅' if dashed else '━'}&nbsp;{n}</span>"
+        for n, c, dashed in entries)
+
+
+def set_title(w: pg.PlotWidget, title: str, entries=()) -> None:
+    """The plot's title followed by the key of its curves (the key is in the title line,
+    never a box over the curves, whatever the plot's size)."""
+    key = _key(entries)
+    w.getPlotItem().setTitle(f"<span style='color:#222'>{title}</span>"
+                             + (f"&nbsp;&nbsp;&nbsp;{key}" if key else ""), size="10pt")
+    w.key_entries = list(entries)
 
 
 def _plot(title: str, ylabel: str, names, colors=COLORS) -> tuple[pg.PlotWidget, list]:
     w = pg.PlotWidget()
     w.setBackground("w")
-    w.setMinimumHeight(120)
+    w.setMinimumHeight(80)
     p = w.getPlotItem()
-    p.setTitle(title, color="#222", size="11pt")
+    set_title(w, title, [(n, c, False) for n, c in zip(names, colors)])
     p.setLabel("left", ylabel)
     p.setLabel("bottom", "time since start (s)")
     p.showGrid(x=True, y=True, alpha=0.25)
@@ -58,9 +79,6 @@ def _plot(title: str, ylabel: str, names, colors=COLORS) -> tuple[pg.PlotWidget,
         p.getAxis(side).enableAutoSIPrefix(False)
     p.setClipToView(True)
     p.setDownsampling(auto=True, mode="peak")
-    # an opaque legend box with dark text: readable over the curves
-    p.addLegend(offset=(8, 4), labelTextSize="9pt", labelTextColor="#111", colCount=3,
-                brush=pg.mkBrush(255, 255, 255, 225), pen=pg.mkPen("#999"))
     curves = [p.plot(pen=pg.mkPen(c, width=1.5), name=n, connect="finite")
               for n, c in zip(names, colors)]
     for c in curves:
@@ -109,7 +127,9 @@ class Dashboard(QWidget):
         f.setPointSize(13)
         f.setBold(True)
         self.segment.setFont(f)
-        self.segment.setMinimumWidth(420)
+        # wide enough for the longest segment text: the header does not jump
+        self.segment.setMinimumWidth(QFontMetrics(f).horizontalAdvance(
+            "Active segment: NEAR — area camera, inner ring") + 8)
         self.range_label = QLabel("range: —")
         self.range_label.setFont(f)
         self.lag_label = QLabel("")
@@ -120,17 +140,21 @@ class Dashboard(QWidget):
         top.addSpacing(20)
         top.addWidget(self.lag_label)
         top.addStretch(1)
-        top.addWidget(QLabel("attitude reference:"))
+        # the statistics' controls sit with the statistics, under the plots
+        stats_bar = QHBoxLayout()
+        self.table_note = QLabel("")
+        stats_bar.addWidget(self.table_note, 1)
+        stats_bar.addWidget(QLabel("attitude reference:"))
         self.ref_combo = QComboBox()
         for k, v in REFERENCES.items():
             if k == "truth" and not self.simulated:
                 continue
             self.ref_combo.addItem(v, k)
         self.ref_combo.currentIndexChanged.connect(self._reference_changed)
-        top.addWidget(self.ref_combo)
+        stats_bar.addWidget(self.ref_combo)
         self.reset_button = QPushButton("Reset statistics")
         self.reset_button.clicked.connect(self.reset_stats)
-        top.addWidget(self.reset_button)
+        stats_bar.addWidget(self.reset_button)
 
         grid = QGridLayout()
         self.w_pos, self.c_pos = _plot("Position of the target centre", "X, Y (mm)", POS_AXES)
@@ -145,12 +169,16 @@ class Dashboard(QWidget):
         self.vb_z.setXLink(pi)
         pi.removeItem(self.c_pos[2])
         self.vb_z.addItem(self.c_pos[2])
-        pi.legend.addItem(self.c_pos[2], "Z (right axis)")
+        set_title(self.w_pos, "Position of the target centre",
+                  [("X", COLORS[0], False), ("Y", COLORS[1], False),
+                   ("Z (right axis)", COLORS[2], False)])
         pi.vb.sigResized.connect(lambda: self.vb_z.setGeometry(pi.vb.sceneBoundingRect()))
         self.w_att, self.c_att = _plot("Attitude", "deg", ATT_AXES)
         dashed = [pg.mkPen(c, width=1, style=Qt.DashLine) for c in (COLORS[0], COLORS[2])]
         self.c_tilt = [self.w_att.getPlotItem().plot(pen=p, name=f"tilt {n}", connect="finite")
                        for p, n in zip(dashed, ("pitch", "roll"))]
+        set_title(self.w_att, "Attitude", [(n, c, False) for n, c in zip(ATT_AXES, COLORS)]
+                  + [("tilt pitch", COLORS[0], True), ("tilt roll", COLORS[2], True)])
         # X, Y errors (≈ ±1 mm) and the Z error (≈ ±100 mm) on separate axes
         self.w_perr, c_xy = _plot("Position error X, Y (measured − truth)", "mm", POS_AXES[:2])
         self.w_perr_z, c_z = _plot("Range error Z (measured − truth)", "mm", POS_AXES[2:],
@@ -172,31 +200,32 @@ class Dashboard(QWidget):
         grid.setRowStretch(0, 1)
         grid.setRowStretch(1, 1)
         self.w_perr.setXLink(self.w_pos)
+        # the X, Y error plot sits on the Z error plot: one time label for the pair
+        self.w_perr.getPlotItem().setLabel("bottom", "")
         self.w_perr_z.setXLink(self.w_pos)
         self.w_att.setXLink(self.w_pos)
         self.w_aerr.setXLink(self.w_pos)
         for w in (self.w_pos, self.w_perr, self.w_perr_z, self.w_att, self.w_aerr):
             self._time_tooltip(w)
 
-        self.table = QTableWidget(6, 6)
-        self.table.setHorizontalHeaderLabels(["error", "unit", "n", "mean", "1σ", "max |e|"])
-        self.table.verticalHeader().setVisible(False)
+        # one column per error (its unit in the header), one row per statistic: four
+        # short rows leave the height to the plots
+        self.table = QTableWidget(len(STAT_ROWS), 6)
+        self.table.setHorizontalHeaderLabels([f"{a} error (mm)" for a in POS_AXES]
+                                             + [f"{a} error (′)" for a in ATT_AXES])
+        self.table.setVerticalHeaderLabels(list(STAT_ROWS))
         self.table.setEditTriggers(QTableWidget.NoEditTriggers)
-        for r, (name, unit) in enumerate([(a, "mm") for a in POS_AXES]
-                                         + [(a, "arcmin") for a in ATT_AXES]):
-            self.table.setItem(r, 0, QTableWidgetItem(name))
-            self.table.setItem(r, 1, QTableWidgetItem(unit))
         self.table.horizontalHeader().setSectionResizeMode(QHeaderView.Stretch)
-        self.table.verticalHeader().setDefaultSectionSize(24)
+        self.table.verticalHeader().setDefaultSectionSize(20)
         self.table.setVerticalScrollBarPolicy(Qt.ScrollBarAlwaysOff)
-        self.table.setFixedHeight(6 * 24 + self.table.horizontalHeader().sizeHint().height() + 6)
+        self.table.setFixedHeight(len(STAT_ROWS) * 20
+                                  + self.table.horizontalHeader().sizeHint().height() + 4)
 
         lay = QVBoxLayout(self)
         lay.addLayout(top)
         lay.addLayout(grid, 1)
         lay.addWidget(self.table)
-        self.table_note = QLabel("")
-        lay.addWidget(self.table_note)
+        lay.addLayout(stats_bar)
 
     # ------------------------------------------------------------------ data in (GUI thread)
     def _time_tooltip(self, w: pg.PlotWidget) -> None:
@@ -282,7 +311,7 @@ class Dashboard(QWidget):
     # ------------------------------------------------------------------ display timer
     def active_segment(self) -> str:
         now = time.monotonic()
-        recent = [k for k, t in self.last_seen.items() if now - t < 0.5]
+        recent = [k for k, t in self.last_seen.items() if now - t < SEGMENT_HOLD_S]
         if len(recent) == 2:
             return "hand-over"
         if recent:
@@ -324,7 +353,7 @@ class Dashboard(QWidget):
                  "Attitude error — none yet (the near segment measures it, below 5 m)")
         if title != self._aerr_title:
             self._aerr_title = title
-            self.w_aerr.getPlotItem().setTitle(title, color="#222", size="11pt")
+            set_title(self.w_aerr, title, self.w_aerr.key_entries)
         deg = 180.0 / np.pi
         for j, c in enumerate(self.c_att):
             _set(c, a[:, 0], a[:, 1 + j] * deg)
@@ -342,17 +371,18 @@ class Dashboard(QWidget):
             self._update_table()
 
     def _update_table(self) -> None:
-        rows = [(self.pos_stats, j) for j in range(3)] + [(self.att_stats, j) for j in range(3)]
-        for r, (st, j) in enumerate(rows):
+        cols = [(self.pos_stats, j) for j in range(3)] + [(self.att_stats, j) for j in range(3)]
+        for c, (st, j) in enumerate(cols):
             n = int(st.n[j])
             vals = [str(n)] + (["—"] * 3 if n == 0 else
                                [f"{st.mean[j]:.3f}", f"{st.std[j]:.3f}", f"{st.mx[j]:.3f}"])
-            for k, v in enumerate(vals):
+            for r, v in enumerate(vals):
                 it = QTableWidgetItem(v)
                 it.setTextAlignment(Qt.AlignRight | Qt.AlignVCenter)
-                self.table.setItem(r, 2 + k, it)
+                self.table.setItem(r, c, it)
         ref = REFERENCES.get(self.reference, self.reference)
-        self.table_note.setText(
+        self.table_note.setText(f"Statistics since the last reset; attitude against the {ref}.")
+        self.table_note.setToolTip(
             "Statistics since the last reset. Position error: far segment per outer LED against "
             "the simulated truth, near segment the ring centre"
             + ("" if self.simulated else " (no truth on a real rig)")

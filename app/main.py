@@ -31,6 +31,8 @@ from PySide6.QtWidgets import (
     QLineEdit,
     QMainWindow,
     QPlainTextEdit,
+    QScrollArea,
+    QSizePolicy,
     QSpinBox,
     QTabWidget,
     QToolBar,
@@ -50,6 +52,9 @@ DEVICE_LOSSES = ("missing", "crc_error", "truncated", "bad_header", "timeouts")
 #: ... and frames the host had but dropped because the dispatcher fell behind
 LOSS_COUNTERS = DEVICE_LOSSES + ("ring_dropped",)
 
+#: the smallest size (px) of the tab pages; a smaller window gets scroll bars (a
+#: 1024×640 window leaves them about 1010×520)
+MIN_CONTENT = (960, 440)
 
 def default_session_path() -> str:
     stamp = _dt.datetime.now().strftime("%Y%m%d_%H%M%S")
@@ -81,7 +86,13 @@ class MainWindow(QMainWindow):
         self.acq.open()
 
         self.tabs = QTabWidget()
-        self.setCentralWidget(self.tabs)
+        # usable down to 1024×640; below MIN_CONTENT the pages scroll instead of collapsing
+        self.tabs.setMinimumSize(*MIN_CONTENT)
+        scroll = QScrollArea()
+        scroll.setWidgetResizable(True)
+        scroll.setFrameShape(QScrollArea.NoFrame)
+        scroll.setWidget(self.tabs)
+        self.setCentralWidget(scroll)
         self.dashboard = Dashboard(self.bridge, simulated=self.acq.simulated)
         self.tabs.addTab(self.dashboard, "Dashboard")
         self.system_a = None
@@ -124,6 +135,9 @@ class MainWindow(QMainWindow):
         from app import shortcuts
         shortcuts.install(self)             # Acquisition menu, keys, Help ▸ Keyboard shortcuts
         self.status = QLabel("stopped")
+        # the counters line is long: clipped in a narrow window (the tooltip has it all)
+        self.status.setSizePolicy(QSizePolicy.Ignored, QSizePolicy.Preferred)
+        self.status.setMinimumWidth(200)
         self.statusBar().addWidget(self.status, 1)
         self.rec_status = QLabel("")
         self.statusBar().addPermanentWidget(self.rec_status)

@@ -59,6 +59,7 @@ class ReportView(QWidget):
         self.b_data.clicked.connect(self._export_data_dialog)
         self.status = QLabel("Open a session file (.h5) recorded by the dashboard, "
                              "posemeter acquire or posemeter simulate.")
+        self.status.setWordWrap(True)
         top.addWidget(b)
         top.addWidget(self.b_html)
         top.addWidget(self.b_data)

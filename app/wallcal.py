@@ -60,9 +60,9 @@ from app.workers import run_job
 
 FEATURE_COLS = ("id", "X (mm)", "Y (mm)", "lines", "u (px)", "v (px)")
 COLLINEAR_COLS = ("set", "u (px)", "v (px)", "X (mm)", "Y (mm)")
-STEPS = (("image", "1. Image"), ("features", "2. Feature points"),
-         ("sets", "3. Collinear sets (optional)"), ("check", "4. Check points (optional)"),
-         ("calibrate", "5. Calibrate"), ("save", "6. Save CAMERA.json"))
+STEPS = (("image", "1. Image"), ("features", "2. Features"),
+         ("sets", "3. Collinear sets"), ("check", "4. Check points"),
+         ("calibrate", "5. Calibrate"), ("save", "6. Save"))
 RED, GREEN, GREY = "#c62828", "#1a7f37", "#555"
 #: the wizard's keys (while it has the focus): keys, action, what it does (Help ▸ Keyboard
 #: shortcuts lists them)
@@ -206,9 +206,12 @@ class WallCalibrationWizard(QWidget):
         rl = QVBoxLayout(right)
         rl.setContentsMargins(4, 0, 0, 0)
         proj = QHBoxLayout()
-        for text, fn in (("Open project / CAMERA.json…", self._open_project_dialog),
-                         ("Save project…", self._save_project_dialog)):
+        for text, tip, fn in (("Open…", "open a calibration project or a CAMERA.json the "
+                               "wizard wrote (Ctrl+Shift+O)", self._open_project_dialog),
+                              ("Save project…", "save the inputs so far, a half-done "
+                               "calibration too (Ctrl+Shift+S)", self._save_project_dialog)):
             b = QPushButton(text)
+            b.setToolTip(tip)
             b.clicked.connect(fn)
             proj.addWidget(b)
         self.b_undo = QPushButton("Undo")
@@ -226,7 +229,9 @@ class WallCalibrationWizard(QWidget):
         rl.addLayout(proj)
         body = QHBoxLayout()
         self.step_list = QListWidget()
-        self.step_list.setMaximumWidth(210)
+        fm = self.step_list.fontMetrics()
+        self.step_list.setFixedWidth(max(fm.horizontalAdvance("✓ " + t) for _k, t in STEPS) + 24)
+        self.step_list.setHorizontalScrollBarPolicy(Qt.ScrollBarAlwaysOff)
         self.step_list.currentRowChanged.connect(self._step_selected)
         body.addWidget(self.step_list)
         self.pages = QStackedWidget()

@@ -28,7 +28,7 @@ class WallImageView(QWidget):
         self.img: np.ndarray | None = None
         self.view = pg.GraphicsLayoutWidget()
         self.view.setBackground("#202020")
-        self.view.setMinimumSize(320, 240)
+        self.view.setMinimumSize(280, 200)
         self.vb = self.view.addViewBox(lockAspect=True, invertY=True)
         self.vb.setMenuEnabled(False)
         self.image = pg.ImageItem(axisOrder="row-major")
@@ -48,21 +48,24 @@ class WallImageView(QWidget):
         self.view.scene().sigMouseClicked.connect(self._clicked)
 
         bar = QHBoxLayout()
-        for text, tip, fn in (("Zoom +", "zoom in (mouse wheel too)", lambda: self.zoom(0.5)),
-                              ("Zoom −", "zoom out", lambda: self.zoom(2.0)),
-                              ("Reset view", "the whole image", self.reset_view)):
+        for text, tip, fn in (("+", "zoom in (Ctrl++, the mouse wheel too)",
+                               lambda: self.zoom(0.5)),
+                              ("−", "zoom out (Ctrl+-)", lambda: self.zoom(2.0)),
+                              ("Fit", "the whole image (Ctrl+0)", self.reset_view)):
             b = QPushButton(text)
             b.setToolTip(tip)
+            b.setMinimumWidth(32)
+            b.setMaximumWidth(48)
             b.clicked.connect(fn)
             bar.addWidget(b)
-        bar.addSpacing(12)
-        bar.addWidget(QLabel("contrast: black"))
+        bar.addSpacing(8)
+        bar.addWidget(QLabel("black"))
         self.black = QSlider(Qt.Horizontal)
         self.white = QSlider(Qt.Horizontal)
         for s, v in ((self.black, 0), (self.white, 255)):
             s.setRange(0, 255)
             s.setValue(v)
-            s.setMinimumWidth(60)
+            s.setMinimumWidth(40)
             s.valueChanged.connect(self._levels)
         bar.addWidget(self.black, 1)
         bar.addWidget(QLabel("white"))

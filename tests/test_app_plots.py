@@ -75,7 +75,9 @@ def test_time_axis_seconds_since_start_and_no_si_prefix(dash, qtbot):
     assert x[0] == pytest.approx(2000.0) and x[-1] < 2001.0
     for w in (d.w_pos, d.w_perr, d.w_perr_z, d.w_att, d.w_aerr):
         ax = w.getPlotItem().getAxis("bottom")
-        assert ax.autoSIPrefixScale == 1.0 and "since start (s)" in ax.labelText
+        # the X, Y error plot shares the label of the Z error plot right under it
+        assert ax.autoSIPrefixScale == 1.0 and ("since start (s)" in ax.labelText
+                                                or w is d.w_perr and ax.labelText == "")
         assert "k" not in ax.labelUnitPrefix
     # the tooltip gives the absolute time: the origin is the Start press
     assert d.t_origin == T0
