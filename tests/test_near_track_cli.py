@@ -10,6 +10,21 @@ from core.io.fileio import read_table
 from core.near.reference import compare, load_reference
 
 
+def read_track(path):
+    """A track CSV (unsolved rows hold nan, which the contract readers refuse)."""
+    import csv
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(r for r in fh if not r.startswith("#")))
+    out = {}
+    for k in rows[0]:
+        vals = [r[k] for r in rows]
+        try:
+            out[k] = np.array([float(v) for v in vals])
+        except ValueError:
+            out[k] = np.array(vals)
+    return out
+
+
 def run(args, capsys):
     code = main([str(a) for a in args])
     out, err = capsys.readouterr()
@@ -28,16 +43,24 @@ def test_track_a_simulated_approach(segdir, capsys):
     code, stdout, err = run(["track", segdir, "-o", out, "--truth", segdir / "truth.csv"], capsys)
     assert code == 0, err
     assert "inner-on" in stdout and "outer-off" in stdout
-    tr = read_table(out, ["t", "X", "Y", "Z", "pitch", "yaw", "roll", "segment", "quality",
-                          "handover"], optional=["command"],
-                    numeric=["t", "X", "Y", "Z", "pitch", "yaw", "roll", "handover"])
+    tr = read_track(out)
     truth = read_table(segdir / "truth.csv", ["t", "X", "Y", "Z"])
-    assert set(tr["quality"]) == {"ok"}
+    # one row per epoch: every strobe cycle while far, every camera frame while near; only
+    # the first strobe cycle (before the strobe phase is identified) is unsolved
+    assert set(tr["quality"][1:]) == {"ok"}
+    assert np.all(np.diff(tr["t"]) > 0) and np.max(np.diff(tr["t"])) < 0.051
     seg = tr["segment"]
     first_near = int(np.flatnonzero(seg == "near")[0])
     assert set(seg[:first_near]) == {"far"} and set(seg[first_near:]) == {"near"}
-    P = np.stack([tr["X"], tr["Y"], tr["Z"]], -1)
-    T = np.stack([truth["X"], truth["Y"], truth["Z"]], -1)
+    far_rows = (tr["epoch"] == "far") & (tr["handover"] == 0)
+    assert np.all(tr["cycle"][far_rows] >= 0) and np.all(tr["frame"][far_rows] == -1)
+    assert np.all(np.diff(tr["cycle"][far_rows][1:]) == 5)      # no strobe cycle left out
+    near_rows = tr["epoch"] == "near"
+    frames = tr["frame"][near_rows]
+    assert frames[-1] == len(truth["t"]) - 1 and np.all(np.diff(frames) == 1)
+    m = slice(1, None)
+    P = np.stack([tr["X"], tr["Y"], tr["Z"]], -1)[m]
+    T = np.stack([np.interp(tr["t"], truth["t"], truth[c]) for c in ("X", "Y", "Z")], -1)[m]
     rel = np.linalg.norm(P - T, axis=1) / np.linalg.norm(T, axis=1)
     assert rel.max() < 0.005
     assert list(tr["command"][tr["command"] != ""]) == ["inner-on", "outer-off"]
@@ -124,10 +147,10 @@ def test_track_a_recorded_session_file(segdir, tmp_path, capsys):
                              segdir / "tilt.csv"], capsys)
     assert code == 0, err
     assert "both rings lit" in stdout and "roll" in stdout
-    tr = read_table(out, ["t", "X", "Z", "segment", "quality"], numeric=["t", "X", "Z"])
-    ref = read_table(segdir / "track.csv", ["t", "Z", "segment"], numeric=["t", "Z"]) \
-        if (segdir / "track.csv").exists() else None
+    tr = read_track(out)
+    ref = read_track(segdir / "track.csv") if (segdir / "track.csv").exists() else None
     assert set(tr["segment"]) == {"far", "near"} and set(tr["quality"]) == {"ok"}
+    assert len(tr["t"]) > 5000            # one row per epoch (strobe cycles while far)
     if ref is not None:  # the directory and the session give the same hand-over
         assert list(tr["segment"]).index("near") == list(ref["segment"]).index("near")
     code, _, err = run(["track", segdir / "session.h5", "-o", out, "--truth",

@@ -1,30 +1,75 @@
-"""The segmented chain as one library function (core.segmented.chain.track): every
-caller gets the same track."""
+"""The segmented chain as one library function (core.segmented.chain.track) and issue 11:
+one frame for both segments, explicit LED identity, a complete output, loud failures."""
+
+import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
+from core.io.errors import InputError
+from core.near.pnp import load_target
 from core.segmented import tracker
-from core.segmented.chain import near_variance, track
-from core.segmented.sim import line_frames, simulate_segmented, streams_from_simulation
+from core.segmented.chain import calibrate_frames, near_variance, track
+from core.segmented.files import read_track_dir, write_segmented_set
+from core.segmented.frames import SurveyToCamera
+from core.segmented.sim import (
+    chain_input,
+    line_frames,
+    simulate_segmented,
+    streams_from_simulation,
+)
+from core.stats import relative_error, wrap_angle
+
+DURATION = 50.0
 
 
 @pytest.fixture(scope="module")
 def sim():
-    return simulate_segmented(5, duration_s=30.0)
+    return simulate_segmented(5, duration_s=DURATION)
 
 
-def _same(a, b):
-    for name in ("position", "euler", "sd", "segment", "quality", "handover"):
-        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+@pytest.fixture(scope="module")
+def surveyed():
+    return simulate_segmented(5, duration_s=DURATION, survey_frame=True)
 
 
-def test_chain_equals_streams_then_tracker(sim):
-    tr = track(sim.time, sim.camera, sim.inner, sim.near_uv, sigma_px=sim.centroid_sigma_px,
-               rig=sim.rig, line=line_frames(sim), outer=sim.outer,
-               line_sigma_px=sim.line_sigma_px)
-    _same(tr, tracker.track(streams_from_simulation(sim)))
-    assert np.mean(tr.quality == tracker.OK) > 0.99
+@pytest.fixture(scope="module")
+def recorded():
+    return simulate_segmented(5, duration_s=DURATION, recorded=True)
+
+
+def accuracy(res, s):
+    """Far δ max (%) over the far rows and near attitude error max (°) over the near rows,
+    against the truth interpolated to each row's time."""
+    tb = res.table(degrees=False)
+    t = tb["t"]
+    ok = (tb["quality"] == "ok") & (t >= s.time[0]) & (t <= s.time[-1])
+    P = np.stack([np.interp(t, s.time, s.t[:, k]) for k in range(3)], -1)
+    E = np.stack([np.interp(t, s.time, s.euler[:, k]) for k in range(3)], -1)
+    pos = np.stack([tb["X"], tb["Y"], tb["Z"]], -1)
+    eul = np.stack([tb["pitch"], tb["yaw"], tb["roll"]], -1)
+    far = ok & (tb["segment"] == "far")
+    near = ok & (tb["segment"] == "near") & (tb["epoch"] == "near")
+    rel = 100 * relative_error(pos, P)
+    att = np.degrees(np.abs(wrap_angle(eul - E)))
+    return float(np.max(rel[far])), float(np.max(att[near]))
+
+
+def test_chain_equals_the_tracker_on_its_streams_where_both_clocks_agree(sim):
+    """Streams on the area camera's clock + tracker = the chain's output before any
+    strobe epoch is involved: near-only input (no far epochs)."""
+    inp = replace(chain_input(sim), rig=None, line=None, outer=None)
+    res = track(inp)
+    st = streams_from_simulation(sim)
+    nan = np.full_like(st.far_t, np.nan)
+    tr = tracker.track(tracker.SegmentStreams(st.time, nan, nan, np.full_like(st.far_var, np.nan),
+                                              st.near_t, st.near_euler, st.near_var),
+                       start_outer=False, simulate_rings=False)
+    np.testing.assert_array_equal(res.track.position, tr.position)
+    np.testing.assert_array_equal(res.track.euler, tr.euler)
+    assert np.all(res.track.segment == tracker.NEAR) and len(res.rows) == len(sim.time)
 
 
 def test_counter_identification_matches_recorded_led(sim):
@@ -43,6 +88,119 @@ def test_near_variance_order():
     np.testing.assert_array_equal(near_variance(R), [[4.0, 5.0, 6.0, 1.0, 2.0, 3.0]])
 
 
-def test_near_only_chain_stays_near(sim):
-    tr = track(sim.time, sim.camera, sim.inner, sim.near_uv, sigma_px=0.03)
-    assert np.all(tr.segment == tracker.NEAR)
+def test_one_row_per_epoch_of_the_active_segment(sim):
+    res = track(chain_input(sim))
+    tb = res.table()
+    far = (tb["epoch"] == "far") & (tb["handover"] == 0)
+    cyc = tb["cycle"][far]
+    assert np.all(np.diff(cyc) == 5)                 # every strobe cycle while far
+    near = tb["epoch"] == "near"
+    assert np.all(np.diff(tb["frame"][near]) == 1)   # every camera frame while near
+    assert tb["frame"][near][-1] == len(sim.time) - 1
+    assert np.mean(tb["quality"] == "ok") > 0.999
+    assert res.solved["far"][0] >= 0.99 * res.solved["far"][1]
+    assert res.solved["near"][0] == res.solved["near"][1]
+    assert not [w for w in res.warnings if "likely cause" in w]
+
+
+def _transform_error(est, truth):
+    R0, t0 = truth
+    th = Rotation.from_matrix(est.R @ R0.T).as_rotvec()
+    return np.r_[th, est.t - t0]
+
+
+def test_calibrate_frames_recovers_a_rotated_and_shifted_survey_frame(surveyed, sim):
+    R0, t0 = surveyed.survey_to_camera
+    assert np.degrees(Rotation.from_matrix(R0).magnitude()) > 30 and np.linalg.norm(t0) > 5000
+    est = calibrate_frames(chain_input(surveyed, survey_to_camera=SurveyToCamera(
+        np.eye(3), np.zeros(3))))
+    err = _transform_error(est, (R0, t0))
+    sd = np.sqrt(np.diag(est.cov))
+    assert np.all(np.abs(err) < 3 * sd), (err, sd)           # within its stated uncertainty
+    assert np.all(np.degrees(sd[:3]) * 60 < 1.0) and np.all(sd[3:] < 5.0)   # < 1′, < 5 mm
+    assert est.info["frames_used"] > 100 and est.info["chi2_per_dof"] < 2
+    # track with the estimate: the accuracy of tracking with the true transform
+    far_e, near_e = accuracy(track(chain_input(surveyed, survey_to_camera=est)), surveyed)
+    far_t, near_t = accuracy(track(chain_input(surveyed)), surveyed)
+    assert far_e <= 1.05 * far_t + 0.005 and near_e <= 1.05 * near_t + 0.01
+    assert far_t < 0.5 and near_t < 1.0
+    # and the camera-frame run (same pixels) is reproduced
+    far_c, near_c = accuracy(track(chain_input(sim)), sim)
+    assert abs(far_t - far_c) < 0.01 and abs(near_t - near_c) < 0.01
+
+
+def test_calibrate_frames_needs_both_segments(sim):
+    with pytest.raises(InputError, match="both segments"):
+        calibrate_frames(replace(chain_input(sim), rig=None))
+    with pytest.raises(InputError, match="frames where both segments"):
+        calibrate_frames(chain_input(sim), max_range_mm=200.0, min_range_mm=100.0)
+
+
+def test_recorded_variant_is_complete_and_as_accurate(recorded, sim):
+    assert recorded.recorded and len(recorded.time) < len(sim.time)          # dropped frames
+    dark = ~np.any(np.isfinite(recorded.near_uv), axis=(1, 2))
+    assert dark.mean() > 0.5                                               # inner ring dark
+    assert np.all(dark[np.linalg.norm(recorded.t, axis=1) > 8000])
+    assert np.mean(~np.any(np.isfinite(recorded.line_u), 1)) > 0.25       # outer ring dark
+    res = track(chain_input(recorded), recorded=True)
+    tb = res.table()
+    # every epoch of the active segment is a row; ≥ 99 % of them measured
+    assert np.mean(tb["quality"] == "ok") >= 0.99
+    near = tb["epoch"] == "near"
+    expected = np.sum(recorded.time >= tb["t"][near][0])
+    assert near.sum() == expected
+    far_r, near_r = accuracy(res, recorded)
+    far_s, near_s = accuracy(track(chain_input(sim)), sim)
+    assert far_r <= 1.1 * far_s + 0.01 and near_r <= 1.1 * near_s + 0.02, (far_r, far_s,
+                                                                          near_r, near_s)
+    assert [c[2] for c in res.track.commands] == ["inner-on", "outer-off"]
+
+
+def test_swapped_inner_led_ids_warn_and_report_the_solved_fraction(sim):
+    uv = sim.near_uv[:, [1, 0, 2, 3]]
+    res = track(replace(chain_input(sim), near_uv=uv))
+    w = [x for x in res.warnings if "near segment solved" in x]
+    assert len(w) == 1 and "LED ids" in w[0], res.warnings
+    k, n = res.solved["near"]
+    assert n > 100 and k < 0.5 * n
+    kf, nf = res.solved["far"]
+    assert kf > 0.9 * nf                                # the far segment still measures
+    tb = res.table()
+    assert np.mean(tb["quality"] == "ok") > 0.5         # and the output says so per row
+
+
+def test_target_files_need_explicit_led_identity(sim, tmp_path):
+    write_segmented_set(sim, tmp_path)
+    outer = json.loads((tmp_path / "outer.json").read_text())
+    assert outer["strobe"] == ["O1", "O2", "O3", "O4"]
+    del outer["strobe"]
+    (tmp_path / "o.json").write_text(json.dumps(outer))
+    with pytest.raises(InputError, match='add "strobe": \\["O1", "O2", "O3", "O4"\\]'):
+        load_target(tmp_path / "o.json", order="strobe")
+    outer["strobe"] = ["O1", "O2", "O2", "O4"]
+    (tmp_path / "o.json").write_text(json.dumps(outer))
+    with pytest.raises(InputError, match="listed twice: O2"):
+        load_target(tmp_path / "o.json", order="strobe")
+    inner = json.loads((tmp_path / "target.json").read_text())
+    del inner["ids"]
+    (tmp_path / "target.json").write_text(json.dumps(inner))
+    with pytest.raises(InputError, match='"ids"'):
+        read_track_dir(tmp_path)
+
+
+def test_reordered_json_keys_give_identical_results(sim, tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    for d in (a, b):
+        d.mkdir()
+        write_segmented_set(sim, d)
+    for name in ("outer.json", "target.json"):
+        obj = json.loads((b / name).read_text())
+        pts = obj["points"]
+        obj = {k: obj[k] for k in reversed(list(obj))}
+        obj["points"] = {k: pts[k] for k in reversed(list(pts))}
+        (b / name).write_text(json.dumps(obj))
+    assert list(json.loads((b / "outer.json").read_text())["points"])[0] == "O4"
+    ta = track(read_track_dir(a)[0]).table()
+    tb = track(read_track_dir(b)[0]).table()
+    for k in ta:
+        np.testing.assert_array_equal(ta[k], tb[k], err_msg=k)

@@ -15,6 +15,7 @@ import numpy as np
 from core.cli.registry import Command
 from core.io.errors import InputError
 from core.io.fileio import read_table, write_json, write_table
+from core.near.observations import read_observations  # noqa: F401  (pose, track)
 
 DEFAULT_SIGMA = 0.03
 
@@ -23,41 +24,6 @@ def warn(msg: str) -> None:
     print(f"posemeter: warning: {msg}", file=sys.stderr)
 
 
-# --------------------------------------------------------------------------- observations
-def read_observations(path, target):
-    """``OBS.csv`` (``frame,point,u,v[,t]``) → ``(frames (F,), uv (F, n, 2), times (F,)|None)``
-    with NaN where a point was not observed."""
-    tab = read_table(path, ["frame", "point", "u", "v"], numeric=["frame", "u", "v", "t"],
-                     optional=["t"], integer=["frame"])
-    index = target.index()
-    names = tab["point"]
-    uniq, inv_names = np.unique(names, return_inverse=True)
-    idx = np.array([index.get(str(n), -1) for n in uniq], int)[inv_names]
-    bad = np.flatnonzero(idx < 0)
-    if bad.size:
-        known = ", ".join(target.names)
-        raise tab.error(f"point {str(names[bad[0]])!r} is not a point of the target; the target "
-                        f"has {known}", int(bad[0]))
-    fr = tab["frame"].astype(np.int64)
-    neg = np.flatnonzero(fr < 0)
-    if neg.size:
-        raise tab.error("frame numbers start at 0; a negative frame is not allowed", int(neg[0]))
-    frames, inv = np.unique(fr, return_inverse=True)
-    key = inv * len(target.names) + idx
-    order = np.argsort(key, kind="stable")
-    dup = np.flatnonzero(np.diff(key[order]) == 0)
-    if dup.size:
-        row = int(order[dup[0] + 1])
-        raise tab.error(f"point {str(names[row])!r} appears twice in frame {fr[row]}; one "
-                        "observation per point and frame is needed", row)
-    uv = np.full((len(frames), len(target.names), 2), np.nan)
-    uv[inv, idx, 0] = tab["u"]
-    uv[inv, idx, 1] = tab["v"]
-    times = None
-    if "t" in tab:
-        times = np.full(len(frames), np.nan)
-        times[inv] = tab["t"]
-    return frames, uv, times
 
 
 def _status_summary(status) -> str:
@@ -347,8 +313,8 @@ def write_near_set(sim, d: Path) -> list[str]:
     """Write a :class:`core.near.sim.NearSimulation` as the near commands' input files."""
     deg = np.degrees
     write_json(d / "camera.json", sim.camera.as_json())
-    write_json(d / "target.json", {"points": {n: p.tolist() for n, p in
-                                              zip(sim.target.names, sim.target.points)}})
+    from core.near.pnp import target_json
+    write_json(d / "target.json", target_json(sim.target, "ids"))
     F, n = sim.uv.shape[:2]
     fr = np.repeat(np.arange(F), n)
     names = np.tile(np.array(sim.target.names), F)
@@ -435,56 +401,13 @@ def _add_sim_seg(p: argparse.ArgumentParser) -> None:
                    help=f"area-camera centroid noise 1σ in px (default {DEFAULT_SIGMA})")
     p.add_argument("--line-sigma", type=float, default=0.1, metavar="PX",
                    help="line-camera peak noise 1σ in px (default 0.1)")
-
-
-def _target_json(target) -> dict:
-    return {"points": {n: p.tolist() for n, p in zip(target.names, target.points)}}
-
-
-def write_segmented_set(sim, d: Path) -> list[str]:
-    """Write a :class:`core.segmented.sim.SegmentedSimulation` as input files for
-    ``track`` (and ``locate`` / ``pose`` on their own)."""
-    deg = np.degrees
-    write_json(d / "rig.json", sim.rig.as_dict())
-    write_json(d / "rig_true.json", sim.rig_true.as_dict())
-    write_json(d / "camera.json", sim.camera.as_json())
-    write_json(d / "target.json", _target_json(sim.inner))
-    write_json(d / "outer.json", _target_json(sim.outer))
-    M, C = sim.line_u.shape
-    seen = np.isfinite(sim.line_u)
-    j, c = np.nonzero(seen)
-    ids = np.char.add("L", sim.line_counter.astype(str))
-    led_names = np.array(sim.outer.names + ("",))[np.where(sim.line_led >= 0, sim.line_led, 4)]
-    write_table(d / "far_obs.csv", {"id": ids[j], "camera": np.array(sim.rig.names)[c],
-                                    "u": sim.line_u[j, c], "t": sim.line_time[j],
-                                    "counter": sim.line_counter[j]})
-    write_table(d / "far_frames.csv", {"counter": sim.line_counter, "t": sim.line_time})
-    lit = sim.line_led >= 0
-    write_table(d / "far_truth.csv", {"id": ids[lit], "t": sim.line_time[lit],
-                                      "led": led_names[lit],
-                                      "X": sim.line_truth[lit, 0], "Y": sim.line_truth[lit, 1],
-                                      "Z": sim.line_truth[lit, 2]})
-    N, n = sim.near_uv.shape[:2]
-    ok = np.all(np.isfinite(sim.near_uv), -1).ravel()
-    write_table(d / "obs.csv", {"frame": np.repeat(np.arange(N), n)[ok],
-                                "point": np.tile(np.array(sim.inner.names), N)[ok],
-                                "u": sim.near_uv[..., 0].ravel()[ok],
-                                "v": sim.near_uv[..., 1].ravel()[ok],
-                                "t": np.repeat(sim.time, n)[ok]})
-    write_table(d / "truth.csv", {"frame": np.arange(N), "t": sim.time, "X": sim.t[:, 0],
-                                  "Y": sim.t[:, 1], "Z": sim.t[:, 2],
-                                  "pitch": deg(sim.euler[:, 0]), "yaw": deg(sim.euler[:, 1]),
-                                  "roll": deg(sim.euler[:, 2])})
-    write_table(d / "tilt.csv", {"t": sim.tilt_time, "pitch": deg(sim.tilt[:, 0]),
-                                 "roll": deg(sim.tilt[:, 1])},
-                comments=[f"tilt sensor: zero offset pitch {deg(sim.tilt_offset[0]):.4f} deg, "
-                          f"roll {deg(sim.tilt_offset[1]):.4f} deg (truth)"])
-    write_json(d / "sim.json", {"kind": "segmented-simulation", "line_sigma_px": sim.line_sigma_px,
-                                "centroid_sigma_px": sim.centroid_sigma_px,
-                                "both_rings_always_lit": True})
-    return ["rig.json", "rig_true.json", "camera.json", "target.json", "outer.json",
-            "far_obs.csv", "far_frames.csv", "far_truth.csv", "obs.csv", "truth.csv", "tilt.csv",
-            "sim.json"]
+    p.add_argument("--survey-frame", action="store_true",
+                   help="survey the far segment in a frame rotated and shifted from the area "
+                        "camera's (writes survey_to_camera_true.json instead of "
+                        "survey_to_camera.json; estimate it with 'calibrate frames')")
+    p.add_argument("--recorded", action="store_true",
+                   help="what hardware records: rings really switched (dark frames), inner "
+                        "ring unseen beyond 8 m, dropped frames and missed peaks")
 
 
 def _run_sim_seg(args: argparse.Namespace) -> int:
@@ -498,8 +421,10 @@ def _run_sim_seg(args: argparse.Namespace) -> int:
             raise InputError(f"--{name.replace('_', '-')} is {v}; a non-negative number of "
                              "pixels is needed")
     sim = simulate_segmented(args.seed, duration_s=args.duration, centroid_sigma_px=args.sigma,
-                             line_sigma_px=args.line_sigma)
+                             line_sigma_px=args.line_sigma, survey_frame=args.survey_frame,
+                             recorded=args.recorded)
     d = _out_dir(args.output)
+    from core.segmented.files import write_segmented_set
     files = write_segmented_set(sim, d)
     args.command_words = ["simulate", "segmented"]
     files += _record_session("core.session.pipeline_segmented", "record_segmented_simulation",
@@ -512,13 +437,17 @@ def _run_sim_seg(args: argparse.Namespace) -> int:
 def _add_track(p: argparse.ArgumentParser) -> None:
     p.add_argument("session", metavar="DIR",
                    help="a segmented SESSION.h5, or a directory as 'simulate segmented' writes "
-                        "it: rig.json, camera.json, "
-                        "target.json (inner ring), outer.json, far_obs.csv (id,camera,u,t,counter), "
-                        "far_frames.csv (counter,t), obs.csv (frame,point,u,v,t); without "
-                        "rig.json and far_obs.csv a "
-                        "near-only session (as 'simulate near' writes it)")
+                        "it (docs/track_files.md): rig.json, outer.json (with \"strobe\"), "
+                        "far_obs.csv (id,camera,u,t,counter), far_frames.csv (counter,t), "
+                        "camera.json, target.json (with \"ids\"), obs.csv (frame,point,u,v[,t]), "
+                        "near_frames.csv (frame,t), survey_to_camera.json; without rig.json and "
+                        "far_obs.csv a near-only session (as 'simulate near' writes it)")
     p.add_argument("-o", "--output", required=True, metavar="OUT.csv",
-                   help="t,X,Y,Z,pitch,yaw,roll,segment,handover,quality,sd_*,outer,inner,command")
+                   help="one row per epoch: frame,cycle,t,X,Y,Z,pitch,yaw,roll,segment,epoch,"
+                        "handover,quality,measured,far_solved,near_solved,sd_*,outer,inner,command")
+    p.add_argument("--survey-to-camera", metavar="SURVEY_TO_CAMERA.json",
+                   help="the far segment's survey frame → area camera transform (default "
+                        "DIR/survey_to_camera.json, or the session's own record)")
     p.add_argument("--handover", type=float, default=5000.0, metavar="MM",
                    help="hand-over range (default 5000)")
     p.add_argument("--band", type=float, default=200.0, metavar="MM",
@@ -541,185 +470,165 @@ def _add_track(p: argparse.ArgumentParser) -> None:
                    help="print errors against a truth file t,X,Y,Z,pitch,yaw,roll per segment")
 
 
-def _line_frames(rig, path, frames_path):
-    """The line-camera frames (:class:`core.segmented.chain.LineFrames`) from
-    ``far_obs.csv`` (``id,camera,u,t,counter``): the LED of each line frame from its
-    counter and the strobe pattern.  ``far_frames.csv`` (``counter,t``, every
-    received frame, lit or dark) tells dark frames from dropped ones; without it the
-    counters are taken as contiguous."""
-    from core.far.linecam import observation_matrix
-    from core.segmented.chain import LineFrames
+def _tracker_config(args):
+    from core.segmented.tracker import TrackerConfig
 
-    tab = read_table(path, ["id", "camera", "u", "t", "counter"], numeric=["u", "t", "counter"],
-                     integer=["counter"])
-    ids, U = observation_matrix(rig, tab["id"], tab["camera"], tab["u"], file=str(path),
-                                lines=tab.lines)
-    first = {}
-    for k, i in enumerate(tab["id"].tolist()):
-        first.setdefault(i, k)
-    rows = np.array([first[i] for i in ids.tolist()])
-    counter = tab["counter"][rows].astype(np.int64)
-    t = tab["t"][rows]
-    order = np.argsort(counter, kind="stable")
-    counter, t, U = counter[order], t[order], U[order]
-    dup = np.flatnonzero(np.diff(counter) == 0)
-    if dup.size:
-        raise tab.error(f"frame counter {counter[dup[0]]} belongs to two ids; one id per "
-                        "line frame is needed", int(rows[order][dup[0] + 1]))
-    if frames_path.exists():
-        fr = read_table(frames_path, ["counter", "t"], integer=["counter"])
-        all_c = fr["counter"].astype(np.int64)
-        all_t = fr["t"]
-    else:
-        all_c = np.arange(counter[0], counter[-1] + 1)
-        all_t = np.interp(all_c, counter, t)
-    pos = np.searchsorted(all_c, counter)
-    if np.any(pos >= len(all_c)) or np.any(all_c[np.minimum(pos, len(all_c) - 1)] != counter):
-        raise InputError("far_obs.csv has frame counters that far_frames.csv does not list",
-                         str(path))
-    U_all = np.full((len(all_c), U.shape[1]), np.nan)
-    U_all[pos] = U
-    return LineFrames.from_counter(all_c, all_t, U_all)
-
-
-def _run_track(args: argparse.Namespace) -> int:
-    from core.far.linecam import rig_from_dict
-    from core.geometry.camera import load_camera
-    from core.io.fileio import read_json
-    from core.near.pnp import load_target
-    from core.segmented.chain import track
-    from core.segmented.tracker import QUALITY_NAMES, SEGMENT_NAMES, TrackerConfig
-
-    d = Path(args.session)
     if not (args.band >= 0 and args.handover > args.band and args.confirm >= 1):
         raise InputError("--handover must exceed --band ≥ 0 and --confirm must be ≥ 1")
+    return TrackerConfig(handover_mm=args.handover, band_mm=args.band, confirm=args.confirm,
+                         filter=not args.no_filter)
+
+
+def _chain_input(args):
+    """``track``/``calibrate frames`` input: a directory or a recorded session →
+    ``(ChainInput, warnings, session or None)``."""
+    from core.segmented.files import read_track_dir
+
+    d = Path(args.session)
+    s2c = getattr(args, "survey_to_camera", None)
     if d.is_file():
-        return _track_recorded_session(args, d)
+        from core.session import read_session
+        from core.session.pipeline_segmented import chain_input_from_session
+
+        s = read_session(d)
+        if s.kind != "segmented":
+            raise InputError(f"the session is of kind {s.kind!r}; a 'segmented' session (far "
+                             "and near segments) is needed", str(d))
+        if not s.streams:
+            raise InputError("the session holds no raw streams to track", str(d))
+        inp = chain_input_from_session(s.streams, s.calibrations, s.config, str(d))
+        if s2c:
+            from dataclasses import replace
+
+            from core.segmented.frames import load_survey_to_camera
+            inp = replace(inp, survey_to_camera=load_survey_to_camera(s2c))
+        return inp, [], s
     if not d.is_dir():
         raise InputError("not a directory or a session file; a session directory (see "
                          "'simulate segmented') or a segmented SESSION.h5 is needed", str(d))
-    camera = load_camera(d / "camera.json")
-    inner = load_target(d / "target.json")
-    frames, uv, times = read_observations(d / "obs.csv", inner)
-    if times is None or np.any(np.diff(times) <= 0):
-        raise InputError("obs.csv needs a t column (s) increasing with the frame number",
-                         str(d / "obs.csv"))
-    far = {}
-    if (d / "rig.json").exists() or (d / "far_obs.csv").exists():
-        rig = rig_from_dict(read_json(d / "rig.json"), str(d / "rig.json"))
-        far = {"rig": rig, "outer": load_target(d / "outer.json"),
-               "line": _line_frames(rig, d / "far_obs.csv", d / "far_frames.csv")}
-    # else a near-only session (as 'simulate near' writes it)
-    cfg = TrackerConfig(handover_mm=args.handover, band_mm=args.band, confirm=args.confirm,
-                        filter=not args.no_filter)
-    tr = track(times, camera, inner, uv, sigma_px=args.sigma, line_sigma_px=args.line_sigma,
-               config=cfg, recorded=args.recorded, **far)
-    if np.all(tr.quality == 2):
-        raise InputError("neither segment measured the target in any sample; far_obs.csv "
-                         "and obs.csv hold no solvable sample", str(d))
-    deg = np.degrees
-    cmd = np.full(len(tr.time), "", dtype=object)
-    for k, _, name in tr.commands:
-        cmd[k] = (cmd[k] + ";" + name).lstrip(";")
-    write_table(args.output, {
-        "frame": frames, "t": tr.time, "X": tr.position[:, 0], "Y": tr.position[:, 1],
-        "Z": tr.position[:, 2], "pitch": deg(tr.euler[:, 0]), "yaw": deg(tr.euler[:, 1]),
-        "roll": deg(tr.euler[:, 2]), "segment": np.array(SEGMENT_NAMES)[tr.segment],
-        "handover": tr.handover.astype(int), "quality": np.array(QUALITY_NAMES)[tr.quality],
-        "sd_X": tr.sd[:, 0], "sd_Y": tr.sd[:, 1], "sd_Z": tr.sd[:, 2],
-        "sd_pitch": deg(tr.sd[:, 3]), "sd_yaw": deg(tr.sd[:, 4]), "sd_roll": deg(tr.sd[:, 5]),
-        "outer": tr.outer_lit.astype(int), "inner": tr.inner_lit.astype(int),
-        "command": cmd.astype(str)})
-    counts = np.bincount(tr.segment, minlength=2)
-    print(f"{len(tr.time)} samples: {counts[0]} far, {counts[1]} near, "
-          f"{int(tr.handover.sum())} with both rings lit, "
-          f"{int(np.sum(tr.quality == 1))} coasting, {int(np.sum(tr.quality == 2))} lost")
-    for k, t, name in tr.commands:
-        print(f"command at t = {t:.3f} s (sample {k}): {name}")
+    inp, warnings = read_track_dir(d, args.sigma, args.line_sigma, s2c)
+    return inp, warnings, None
+
+
+def _run_track(args: argparse.Namespace) -> int:
+    from core.segmented.chain import track
+
+    cfg = _tracker_config(args)
+    inp, warnings, session = _chain_input(args)
+    if session is not None and args.truth:
+        raise InputError("--truth is for session directories; a recorded session holds its "
+                         "own reference (see 'posemeter report')", args.session)
+    recorded = args.recorded or (session is not None
+                                 and not bool(session.config.get("simulate_rings", True)))
+    res = track(inp, cfg, recorded=recorded)
+    tr, rows = res.track, res.rows
+    if not np.any(tr.quality[rows] == 0):
+        raise InputError("neither segment measured the target in any epoch; far_obs.csv "
+                         "and obs.csv hold no solvable sample", args.session)
+    cols = res.table()
+    write_table(args.output, cols)
+    for w in warnings + list(res.warnings):
+        warn(w)
+    seg = cols["segment"]
+    print(f"{len(rows)} epochs: {int(np.sum(seg == 'far'))} far, {int(np.sum(seg == 'near'))} "
+          f"near, {int(cols['handover'].sum())} with both rings lit, "
+          f"{int(np.sum(cols['quality'] == 'coast'))} coasting, "
+          f"{int(np.sum(cols['quality'] == 'lost'))} lost")
+    for name, (k, n) in res.solved.items():
+        if n:
+            print(f"{name} segment: solved {k} of {n} epochs with its ring lit "
+                  f"({100.0 * k / n:.1f} %)")
+    for _, t, name in tr.commands:
+        print(f"command at t = {t:.3f} s: {name}")
     if args.truth:
-        print(track_summary(tr, args.truth))
+        from core.segmented.files import truth_errors
+        print(truth_errors(cols, args.truth))
     if args.reference:
         from core.near.reference import compare, format_comparison, load_reference
         ref = load_reference(args.reference)
-        near = tr.segment == 1
+        near = (seg == "near") & (cols["epoch"] == "near")
         if near.sum() >= 2:
-            c = compare(tr.time[near], tr.euler[near], ref)
+            e = np.radians(np.stack([cols["pitch"], cols["yaw"], cols["roll"]], -1))[near]
+            c = compare(cols["t"][near], e, ref)
             print(format_comparison(c, f"near segment against {args.reference} after "
                                        "zero-offset estimation (arcmin)"))
     return 0
 
 
-def _track_recorded_session(args: argparse.Namespace, path: Path) -> int:
-    """``track SESSION.h5``: re-run the segmented pipeline of a recorded session (its
-    raw line peaks and LED centroids, its calibrations) with this command's tracker
-    settings, and write the track as CSV."""
-    from core.session import get_pipeline, read_session
+# --------------------------------------------------------------------------- calibrate frames
+def _add_calibrate_frames(p: argparse.ArgumentParser) -> None:
+    p.add_argument("session", metavar="DIR|SESSION.h5",
+                   help="a segmented run (as for 'track'), or with --points a directory "
+                        "holding camera.json and the area camera's view of a surveyed target")
+    p.add_argument("-o", "--output", required=True, metavar="SURVEY_TO_CAMERA.json",
+                   help="the transform x_cam = R x_survey + t, its covariance and residuals")
+    p.add_argument("--max-range", type=float, default=8000.0, metavar="MM",
+                   help="use frames where the target is within this range (default 8000)")
+    p.add_argument("--min-range", type=float, default=3000.0, metavar="MM",
+                   help="and beyond this range (default 3000; the far rig is calibrated on "
+                        "5-35 m and extrapolates poorly much closer)")
+    p.add_argument("--sigma", type=float, default=DEFAULT_SIGMA, metavar="PX",
+                   help=f"area-camera centroid noise 1σ (default {DEFAULT_SIGMA})")
+    p.add_argument("--line-sigma", type=float, default=0.1, metavar="PX",
+                   help="line-camera peak noise 1σ (default 0.1)")
+    p.add_argument("--points", metavar="POINTS.csv",
+                   help="instead: surveyed points id,X,Y,Z (survey frame, mm) of a flat target "
+                        "that the area camera sees; with --obs")
+    p.add_argument("--obs", metavar="OBS.csv",
+                   help="with --points: the area camera's observations frame,point,u,v of "
+                        "those points (point = the id in POINTS.csv)")
+    p.add_argument("--camera", metavar="CAMERA.json",
+                   help="with --points: the area camera (default DIR/camera.json)")
 
-    if args.truth:
-        raise InputError("--truth is for session directories; a recorded session holds its "
-                         "own reference (see 'posemeter report')", str(path))
-    s = read_session(path)
-    if s.kind != "segmented":
-        raise InputError(f"the session is of kind {s.kind!r}; track needs a 'segmented' "
-                         "session (far and near segments)", str(path))
-    if not s.streams:
-        raise InputError("the session holds no raw streams to track", str(path))
-    config = dict(s.config)
-    config["tracker"] = {**dict(config.get("tracker", {})), "handover_mm": args.handover,
-                         "band_mm": args.band, "confirm": args.confirm,
-                         "filter": not args.no_filter}
-    if args.recorded:
-        config["simulate_rings"] = False
-    spec = get_pipeline(s.kind, str(path))
-    pose = spec.fn({g: dict(c) for g, c in s.streams.items()}, s.calibrations, config)["pose"]
-    deg = np.degrees
-    cols = {"t": pose["t"], "X": pose["X"], "Y": pose["Y"], "Z": pose["Z"],
-            "pitch": deg(pose["pitch"]), "yaw": deg(pose["yaw"]), "roll": deg(pose["roll"]),
-            "segment": np.asarray(pose["segment"]).astype(str),
-            "handover": np.asarray(pose["handover"]).astype(int),
-            "quality": np.asarray(pose["quality"]).astype(str)}
-    for n in ("sd_X", "sd_Y", "sd_Z"):
-        cols[n] = pose[n]
-    for n in ("sd_pitch", "sd_yaw", "sd_roll"):
-        cols[n] = deg(pose[n])
-    write_table(args.output, cols)
-    seg = cols["segment"]
-    print(f"{len(seg)} samples from {path}: {int(np.sum(seg == 'far'))} far, "
-          f"{int(np.sum(seg == 'near'))} near, {int(cols['handover'].sum())} with both rings lit")
-    if args.reference and np.sum(seg == "near") >= 2:
-        from core.near.reference import compare, format_comparison, load_reference
-        near = seg == "near"
-        e = np.stack([pose["pitch"], pose["yaw"], pose["roll"]], -1)[near]
-        c = compare(np.asarray(pose["t"])[near], e, load_reference(args.reference))
-        print(format_comparison(c, f"near segment against {args.reference} after "
-                                   "zero-offset estimation (arcmin)"))
+
+def _run_calibrate_frames(args: argparse.Namespace) -> int:
+    from core.segmented.chain import calibrate_frames
+
+    for name in ("sigma", "line_sigma", "max_range", "min_range"):
+        v = getattr(args, name)
+        if not (v >= 0 and np.isfinite(v)):
+            raise InputError(f"--{name.replace('_', '-')} is {v}; a non-negative number is needed")
+    if args.points or args.obs:
+        est = _frames_from_surveyed_target(args)
+    else:
+        if not args.max_range > args.min_range:
+            raise InputError("--max-range must exceed --min-range")
+        args.survey_to_camera = None
+        inp, _, _ = _chain_input(args)
+        est = calibrate_frames(inp, args.max_range, args.min_range)
+    write_json(args.output, est.as_json())
+    sr, st = est.sd()
+    info = est.info
+    print(f"survey_to_camera from {info.get('source')}: {info.get('frames_used')} frames used"
+          + (f", {info['frames_rejected']} rejected as outliers" if "frames_rejected" in info
+             else ""))
+    if "rms_mm" in info:
+        print(f"residual RMS {info['rms_mm']:.2f} mm, max {info['max_mm']:.2f} mm, "
+              f"chi2/dof {info['chi2_per_dof']:.2f}")
+    print("1 sigma: rotation " + ", ".join(f"{x * 60:.2f}'" for x in sr)
+          + "; translation " + ", ".join(f"{x:.2f}" for x in st) + " mm")
     return 0
 
 
-def track_summary(tr, truth_path) -> str:
-    """Errors of a :class:`core.segmented.tracker.Track` against a truth CSV, per segment."""
-    from core.stats import relative_error, wrap_angle
+def _frames_from_surveyed_target(args):
+    from core.geometry.camera import load_camera
+    from core.near.pnp import PlanarTarget
+    from core.segmented.frames import estimate_from_surveyed_target
 
-    tab = read_table(truth_path, ["t", "X", "Y", "Z", "pitch", "yaw", "roll"])
-    if len(tab) != len(tr.time) or np.max(np.abs(tab["t"] - tr.time)) > 1e-6:
-        raise InputError("the truth file's times do not match the track's samples", truth_path)
-    P = np.stack([tab["X"], tab["Y"], tab["Z"]], -1)
-    E = np.radians(np.stack([tab["pitch"], tab["yaw"], tab["roll"]], -1))
-    rel = relative_error(tr.position, P) * 100
-    att = np.degrees(np.abs(wrap_angle(tr.euler - E)))
-    lines = []
-    for s, name in ((0, "far"), (1, "near")):
-        m = tr.segment == s
-        if m.any():
-            lines.append(f"{name}: {int(m.sum())} samples, relative position error max "
-                         f"{np.nanmax(rel[m]):.3f} % mean {np.nanmean(rel[m]):.3f} %, attitude "
-                         f"error max pitch {np.nanmax(att[m, 0]):.3f}° yaw "
-                         f"{np.nanmax(att[m, 1]):.3f}° roll {np.nanmax(att[m, 2]):.3f}°")
-    u5 = np.linalg.norm(P, axis=1) < 5000
-    if u5.any():
-        lines.append(f"under 5 m: attitude error max pitch {np.nanmax(att[u5, 0]):.3f}° yaw "
-                     f"{np.nanmax(att[u5, 1]):.3f}° roll {np.nanmax(att[u5, 2]):.3f}°")
-    return "\n".join(lines)
+    if not (args.points and args.obs):
+        raise InputError("--points and --obs go together (surveyed points and the area "
+                         "camera's observations of them)")
+    pts = read_table(args.points, ["id", "X", "Y", "Z"], numeric=["X", "Y", "Z"])
+    names = [str(n) for n in pts["id"]]
+    if len(set(names)) != len(names):
+        raise InputError("a point id appears twice; one row per surveyed point is needed",
+                         args.points)
+    cam_path = args.camera or str(Path(args.session) / "camera.json")
+    camera = load_camera(cam_path)
+    tgt = PlanarTarget(tuple(names), np.zeros((len(names), 3)))
+    _, uv, _ = read_observations(args.obs, tgt)
+    X = np.stack([pts["X"], pts["Y"], pts["Z"]], -1)
+    return estimate_from_surveyed_target(camera, names, X, uv, sigma_px=args.sigma)
 
 
 COMMANDS = [
@@ -738,4 +647,6 @@ COMMANDS = [
             _add_sim_seg, _run_sim_seg),
     Command(("track",), "segmented tracker (far above 5 m, near below, hysteresis hand-over)",
             _add_track, _run_track),
+    Command(("calibrate", "frames"), "survey frame → area-camera frame (from the hand-over band "
+            "or a surveyed target)", _add_calibrate_frames, _run_calibrate_frames),
 ]

@@ -70,27 +70,73 @@ def ring_target(diameter_mm: float, names=("I1", "I2", "I3", "I4")) -> PlanarTar
     return PlanarTarget(tuple(names), pts)
 
 
-def load_target(path) -> PlanarTarget:
-    """Read ``TARGET.json`` (``{"points": {"<name>": [X, Y, 0], ...}}``)."""
-    spath = str(path)
-    obj = read_json(path)
-    pts = json_get(obj, "points", spath, "object")
+#: the explicit LED order a target file must carry for the segmented tracker:
+#: ``"strobe"`` (outer ring) names the LED lit in each strobe slot, slot 0 first;
+#: ``"ids"`` (inner ring) names the LEDs as ``obs.csv`` and the session's area-camera
+#: stream use them.  Example values, for the refusal message.
+ORDER_KEYS = {"strobe": ("O1", "O2", "O3", "O4"), "ids": ("I1", "I2", "I3", "I4")}
+
+
+def target_from_json(obj, file: str | None = None, order: str | None = None,
+                     where: str = "") -> PlanarTarget:
+    """A :class:`PlanarTarget` from a TARGET.json object (``{"points": {"<name>": [X, Y,
+    0], ...}}``).  ``order``: ``None`` keeps the points in the file's key order (``pose``,
+    where every observation names its point); ``"strobe"`` or ``"ids"`` requires that
+    list in the file (see :data:`ORDER_KEYS`) and orders the points by it, so the
+    LEDs' identity never depends on JSON key order."""
+    spath = None if file is None else str(file)
+    pts = json_get(obj, "points", spath, "object", where=where)
     if len(pts) < 4:
         raise InputError(f"the target has {len(pts)} points; a planar pose needs at least 4",
                          spath)
-    names, rows = [], []
-    for name in pts:
+    names = [str(n) for n in pts]
+    if order is not None:
+        example = ", ".join(f'"{n}"' for n in (names if len(names) == 4 else ORDER_KEYS[order]))
+        what = ("the LED lit in each strobe slot of the line cameras, slot 0 first"
+                if order == "strobe" else "the id of each inner LED as obs.csv names it")
+        if not isinstance(obj, dict) or order not in obj:
+            raise InputError(f'the target file has no "{order}" list; add "{order}": '
+                             f"[{example}] naming {what}", spath)
+        lst = obj[order]
+        if not isinstance(lst, list) or not all(isinstance(n, str) for n in lst):
+            raise InputError(f'"{order}" must be a list of point names, e.g. [{example}]', spath)
+        if len(set(lst)) != len(lst) or set(lst) != set(names):
+            extra = sorted(set(lst) - set(names))
+            missing = sorted(set(names) - set(lst))
+            dup = sorted({n for n in lst if lst.count(n) > 1})
+            detail = "; ".join(x for x in (
+                f"not points of the target: {', '.join(extra)}" if extra else "",
+                f"missing: {', '.join(missing)}" if missing else "",
+                f"listed twice: {', '.join(dup)}" if dup else "") if x)
+            raise InputError(f'"{order}" must name every point of "points" exactly once '
+                             f"({detail})", spath)
+        names = list(lst)
+    rows = []
+    for name in names:
         a = json_get(pts, name, spath, "array", shape=(3,), where="points")
         if a[2] != 0.0:
             raise InputError(f"point {name!r} has Z = {a[2]:g}; the target must be planar "
                              "with Z = 0 for every point", spath)
-        names.append(str(name))
         rows.append(a)
     P = np.asarray(rows)
     if _spread_ratio(P[None, :, :2], np.ones((1, len(P)), bool))[0] < COLLINEAR_RATIO:
         raise InputError("the target points are collinear; a planar pose needs points "
                          "spanning the plane", spath)
     return PlanarTarget(tuple(names), P)
+
+
+def load_target(path, order: str | None = None) -> PlanarTarget:
+    """Read ``TARGET.json`` (``{"points": {"<name>": [X, Y, 0], ...}}``); ``order`` as
+    :func:`target_from_json`."""
+    return target_from_json(read_json(path), str(path), order)
+
+
+def target_json(target: PlanarTarget, order: str | None = None) -> dict:
+    """The TARGET.json object of ``target`` (with its ``order`` list when given)."""
+    out: dict = {"points": {n: p.tolist() for n, p in zip(target.names, target.points)}}
+    if order is not None:
+        out[order] = list(target.names)
+    return out
 
 
 @dataclass(frozen=True)

@@ -1,20 +1,28 @@
 """The segmented chain of seed 001 as one library function: line peaks + LED centroids →
-far and near segments on one clock → tracker.
+far and near segments on one clock → tracker → one row per epoch.
 
 Every caller — ``posemeter track`` on a directory, the simulated session, the session
-pipeline and its replay, the benchmarks — runs the chain through :func:`track`, so a fix
-is made once.  Steps:
+pipeline and its replay, ``calibrate frames``, the benchmarks — runs the chain through
+:func:`track`, so a fix is made once.  Steps:
 
 1. **Far segment** (seed 001 §3): the lit outer LED of each line-camera frame (its
-   strobe slot; from the frame counter by :func:`core.far.strobe.identify`, or as
-   recorded), its position by :func:`core.far.linecam.locate` (survey frame), its
-   variance by linearisation (:func:`core.segmented.tracker.far_point_covariance`); the
+   strobe slot, from the frame counter by :func:`core.far.strobe.identify` or as
+   recorded; slot ``k`` is the outer target's ``strobe[k]``), its position by
+   :func:`core.far.linecam.locate` (survey frame), its variance by linearisation; the
    LEDs' own series are aligned onto the tracker's clock and the ring pose is their
    absolute orientation (:func:`core.segmented.tracker.far_streams`), mapped into the
-   area camera's frame by ``survey_to_camera`` (``x_cam = R x_survey + t``).
+   area camera's frame by ``survey_to_camera`` (``x_cam = R x_survey + t``,
+   :mod:`core.segmented.frames`).
 2. **Near segment** (§4): planar P4P of the inner ring on every area-camera frame
    (:func:`core.near.pnp.solve_planar_pose`, tracking continuity), its covariance.
-3. **Tracker** (§2): hysteresis hand-over and filter (:func:`core.segmented.tracker.track`).
+3. **Epochs.**  The tracker's clock is the union of the far segment's epochs (one per
+   strobe cycle of the line cameras, at the cycle's middle) and the near segment's (one
+   per area-camera frame, dark frames included).  The output has one row per epoch of
+   the active segment — far epochs while far, near epochs while near, both while both
+   rings are lit — solved or not (``quality``), never silently left out.
+4. **Tracker** (§2): hysteresis hand-over and filter (:func:`core.segmented.tracker.track`).
+5. **Diagnosis**: per segment the solved fraction of the epochs where it should see the
+   target (its ring lit); under :data:`MIN_SOLVED` a warning naming the likely cause.
 
 Units: mm, px, s, rad.
 """
@@ -27,10 +35,17 @@ import numpy as np
 
 from core.far.linecam import LineRig, locate
 from core.far.strobe import DEFAULT_PATTERN, identify
+from core.geometry.absorient import align_strobe
 from core.geometry.camera import PinholeCamera
+from core.near import pnp
 from core.near.pnp import PlanarTarget, PoseResult, solve_planar_pose
 from core.segmented import tracker as _tracker
+from core.segmented.frames import SurveyToCamera
 from core.segmented.tracker import (
+    FAR,
+    NEAR,
+    QUALITY_NAMES,
+    SEGMENT_NAMES,
     SegmentStreams,
     Track,
     TrackerConfig,
@@ -38,16 +53,22 @@ from core.segmented.tracker import (
     far_streams,
 )
 
+#: a segment solving fewer of its epochs than this (where its ring is lit) is a fault
+MIN_SOLVED = 0.5
+
 
 @dataclass(frozen=True)
 class LineFrames:
-    """Line-camera frames (M): ``time`` (M,) s; ``u`` (M, C) px sub-pixel peak per camera
-    in the rig's camera order (NaN: not seen); ``led`` (M,) strobe slot of the lit outer
-    LED (index into the outer target's ``strobe`` order; −1: dark or unknown)."""
+    """Line-camera frames (M), every received frame lit or dark: ``time`` (M,) s; ``u``
+    (M, C) px sub-pixel peak per camera in the rig's camera order (NaN: not seen);
+    ``led`` (M,) strobe slot of the lit outer LED (index into the outer target's
+    ``strobe`` order; −1: dark or unknown); ``counter`` (M,) the frame counter (None:
+    the frames are contiguous)."""
 
     time: np.ndarray
     u: np.ndarray
     led: np.ndarray
+    counter: np.ndarray | None = None
 
     @classmethod
     def from_counter(cls, counter, time, u, pattern=DEFAULT_PATTERN) -> "LineFrames":
@@ -55,7 +76,36 @@ class LineFrames:
         (:func:`core.far.strobe.identify`; a frame is lit when any camera saw a peak)."""
         u = np.asarray(u, float)
         lit = np.any(np.isfinite(u), axis=1)
-        return cls(np.asarray(time, float), u, identify(counter, lit, pattern).led)
+        c = np.asarray(counter, np.int64)
+        return cls(np.asarray(time, float), u, identify(c, lit, pattern).led, c)
+
+
+@dataclass(frozen=True)
+class ChainInput:
+    """Everything the chain reads.  Near: ``camera``, ``inner`` (LEDs in their ``ids``
+    order), ``near_time`` (N,) s of every area-camera frame, ``near_uv`` (N, n, 2) px
+    (NaN: LED not seen; a dark frame is all NaN), ``near_frame`` (N,) frame numbers,
+    ``sigma_px`` centroid noise.  Far (all None for a near-only input): ``rig`` (survey
+    frame), ``line``, ``outer`` (LEDs in ``strobe`` order), ``line_sigma_px``;
+    ``survey_to_camera`` (None: the survey frame is the camera's); ``pattern`` the
+    strobe pattern (LED slot per frame slot, −1 dark)."""
+
+    camera: PinholeCamera
+    inner: PlanarTarget
+    near_time: np.ndarray
+    near_uv: np.ndarray
+    sigma_px: float = 0.03
+    near_frame: np.ndarray | None = None
+    rig: LineRig | None = None
+    line: LineFrames | None = None
+    outer: PlanarTarget | None = None
+    line_sigma_px: float = 0.1
+    survey_to_camera: SurveyToCamera | None = None
+    pattern: tuple = DEFAULT_PATTERN
+
+    @property
+    def has_far(self) -> bool:
+        return self.rig is not None and self.line is not None and self.outer is not None
 
 
 def near_variance(res: PoseResult) -> np.ndarray:
@@ -65,55 +115,275 @@ def near_variance(res: PoseResult) -> np.ndarray:
     return np.concatenate([v[:, 3:], v[:, :3]], 1)
 
 
-def far_led_series(rig: LineRig, line: LineFrames, sigma_px: float, n_leds: int = 4):
-    """Per outer LED ``(time, position, variance)`` (survey frame, mm, mm² per axis) from
-    the lit line-camera frames of ``line``."""
+def far_led_series(rig: LineRig, line: LineFrames, sigma_px: float, n_leds: int = 4,
+                   survey_to_camera: SurveyToCamera | None = None, full: bool = False):
+    """Per outer LED ``(time, position, variance)`` from the lit line-camera frames of
+    ``line``: positions in the survey frame, or in the camera frame when
+    ``survey_to_camera`` is given; variances mm² per axis of that frame (the linearised
+    3×3 covariance rotated as a whole, then its diagonal), or the (M, 3, 3) covariance
+    with ``full=True``."""
     use = np.asarray(line.led) >= 0
     with np.errstate(invalid="ignore"):
         loc = locate(rig, np.asarray(line.u, float)[use])
-    var = np.diagonal(far_point_covariance(rig, loc.points, sigma_px), axis1=1, axis2=2)
+    P = loc.points
+    C = far_point_covariance(rig, P, sigma_px)
+    if survey_to_camera is not None:
+        R = survey_to_camera.R
+        P = survey_to_camera.apply(P)
+        C = np.einsum("ij,njk,lk->nil", R, C, R)
+    var = C if full else np.diagonal(C, axis1=1, axis2=2)
     t, li = np.asarray(line.time, float)[use], np.asarray(line.led)[use]
-    return [(t[li == k], loc.points[li == k], var[li == k]) for k in range(n_leds)]
+    return [(t[li == k], P[li == k], var[li == k]) for k in range(n_leds)]
 
 
-def segment_streams(time, camera: PinholeCamera, inner: PlanarTarget, near_uv, *,
-                    sigma_px: float, rig: LineRig | None = None, line: LineFrames | None = None,
-                    outer: PlanarTarget | None = None, line_sigma_px: float = 0.1,
-                    survey_to_camera=None) -> tuple[SegmentStreams, PoseResult]:
-    """Both segments' measurements on the tracker's clock ``time`` (N,) s, and the near
-    segment's per-frame P4P result.  ``near_uv`` (N, n, 2) px inner-LED centroids in
-    ``inner.names`` order (NaN: not seen).  Without ``rig``/``line``/``outer`` the far
-    segment is absent (a near-only session).  ``survey_to_camera``: ``(R, t)`` mapping
-    the line rig's survey frame into the area camera's (None: the same frame)."""
-    time = np.asarray(time, float)
-    N = len(time)
-    if rig is not None and line is not None and outer is not None:
-        series = far_led_series(rig, line, line_sigma_px, n_leds=len(outer.names))
-        ft, fe, fv = far_streams(time, [s[0] for s in series], [s[1] for s in series],
-                                 [s[2] for s in series], outer.points,
-                                 world_to_camera=survey_to_camera)
+def far_epochs(line: LineFrames, pattern=DEFAULT_PATTERN) -> tuple[np.ndarray, np.ndarray]:
+    """The far segment's epochs: one per strobe cycle that has at least one received
+    frame.  The cycle of a labelled frame starts at ``counter − slot``; unlabelled
+    (dark, unseen) frames take the phase of the nearest labelled one.  Returns
+    ``(time (E,) s at the cycle's middle, first counter of each cycle (E,))``."""
+    p = np.asarray(pattern)
+    P = len(p)
+    c = np.arange(len(line.time)) if line.counter is None else np.asarray(line.counter, np.int64)
+    led = np.asarray(line.led)
+    slot_of = {int(v): i for i, v in enumerate(p) if v >= 0}
+    lab = np.flatnonzero(led >= 0)
+    if lab.size == 0 or len(c) < 2:
+        return np.zeros(0), np.zeros(0, np.int64)
+    phase = (c[lab] - np.array([slot_of.get(int(v), 0) for v in led[lab]])) % P
+    # nearest labelled frame's phase for every frame
+    j = np.clip(np.searchsorted(lab, np.arange(len(c))), 0, lab.size - 1)
+    jm = np.maximum(j - 1, 0)
+    near = np.where(np.abs(lab[jm] - np.arange(len(c))) < np.abs(lab[j] - np.arange(len(c))),
+                    jm, j)
+    ph = phase[near]
+    start = c - ((c - ph) % P)
+    starts = np.unique(start)
+    mid = starts + (P - 1) / 2.0
+    t = np.interp(mid, c, np.asarray(line.time, float))
+    return t, starts
+
+
+@dataclass(frozen=True)
+class ChainResult:
+    """The chain's output.  ``track``: the tracker over the union clock (S samples);
+    ``rows`` (R,) the samples that are output rows (epochs of the active segment);
+    per sample: ``epoch`` (S,) FAR/NEAR (whose epoch it is), ``frame`` (S,) area-camera
+    frame number (−1: a far epoch), ``cycle`` (S,) first line-frame counter of the strobe
+    cycle (−1: a near epoch), ``far_solved``/``near_solved`` (S,) that segment measured
+    the target at this sample (far: ring pose from ≥ 3 LEDs; near: P4P solved),
+    ``near_status`` (S,) P4P status (:data:`core.near.pnp.STATUS`, −1: not a near
+    epoch).  ``solved``: per segment ``(solved, expected)`` over its epochs with its
+    ring lit; ``warnings``: lines for stderr."""
+
+    track: Track
+    rows: np.ndarray
+    epoch: np.ndarray
+    frame: np.ndarray
+    cycle: np.ndarray
+    far_solved: np.ndarray
+    near_solved: np.ndarray
+    near_status: np.ndarray
+    near_rms_px: np.ndarray
+    solved: dict
+    warnings: tuple
+
+    def table(self, degrees: bool = True) -> dict:
+        """The output columns of the rows (``docs/track_files.md``): ``frame, cycle, t,
+        X, Y, Z, pitch, yaw, roll, segment, epoch, handover, quality, measured,
+        far_solved, near_solved, sd_X … sd_roll, outer, inner, command`` (angles in
+        degrees, or rad with ``degrees=False``)."""
+        tr, r = self.track, self.rows
+        a = np.degrees if degrees else (lambda x: x)
+        cmd = np.full(len(tr.time), "", dtype=object)
+        for k, _, name in tr.commands:
+            cmd[k] = (cmd[k] + ";" + name).lstrip(";")
+        # a command issued at a sample that is not a row goes on the next row
+        moved = np.full(len(r), "", dtype=object)
+        pos = np.searchsorted(r, np.flatnonzero(cmd != ""))
+        for k, p in zip(np.flatnonzero(cmd != ""), pos):
+            if p < len(r):
+                moved[p] = (moved[p] + ";" + cmd[k]).lstrip(";")
+        meas = tr.measured if tr.measured is not None else tr.quality == _tracker.OK
+        return {"frame": self.frame[r], "cycle": self.cycle[r], "t": tr.time[r],
+                "X": tr.position[r, 0], "Y": tr.position[r, 1], "Z": tr.position[r, 2],
+                "pitch": a(tr.euler[r, 0]), "yaw": a(tr.euler[r, 1]), "roll": a(tr.euler[r, 2]),
+                "segment": np.array(SEGMENT_NAMES)[tr.segment[r]],
+                "epoch": np.array(SEGMENT_NAMES)[self.epoch[r]],
+                "handover": tr.handover[r].astype(int),
+                "quality": np.array(QUALITY_NAMES)[tr.quality[r]],
+                "measured": meas[r].astype(int),
+                "far_solved": self.far_solved[r].astype(int),
+                "near_solved": self.near_solved[r].astype(int),
+                "sd_X": tr.sd[r, 0], "sd_Y": tr.sd[r, 1], "sd_Z": tr.sd[r, 2],
+                "sd_pitch": a(tr.sd[r, 3]), "sd_yaw": a(tr.sd[r, 4]), "sd_roll": a(tr.sd[r, 5]),
+                "outer": tr.outer_lit[r].astype(int), "inner": tr.inner_lit[r].astype(int),
+                "command": moved.astype(str)}
+
+
+def _near_poses(inp: ChainInput) -> PoseResult:
+    return solve_planar_pose(inp.camera, inp.inner, inp.near_uv,
+                             sigma_px=max(float(inp.sigma_px), 1e-3), track=True)
+
+
+def _clock(inp: ChainInput):
+    """Union clock: (time, epoch FAR/NEAR, near index (−1), cycle (−1))."""
+    tn = np.asarray(inp.near_time, float)
+    if inp.has_far:
+        te, ce = far_epochs(inp.line, inp.pattern)
     else:
-        ft = fe = np.full((N, 3), np.nan)
-        fv = np.full((N, 6), np.nan)
-    res = solve_planar_pose(camera, inner, near_uv, sigma_px=max(float(sigma_px), 1e-3),
-                            track=True)
-    return SegmentStreams(time, ft, fe, fv, res.t, res.euler, near_variance(res)), res
+        te, ce = np.zeros(0), np.zeros(0, np.int64)
+    time = np.concatenate([tn, te])
+    epoch = np.concatenate([np.full(len(tn), NEAR), np.full(len(te), FAR)])
+    near_i = np.concatenate([np.arange(len(tn)), np.full(len(te), -1)])
+    cycle = np.concatenate([np.full(len(tn), -1, np.int64), ce])
+    order = np.argsort(time, kind="stable")
+    return time[order], epoch[order], near_i[order], cycle[order]
 
 
-def track(time, camera: PinholeCamera, inner: PlanarTarget, near_uv, *, sigma_px: float,
-          rig: LineRig | None = None, line: LineFrames | None = None,
-          outer: PlanarTarget | None = None, line_sigma_px: float = 0.1,
-          survey_to_camera=None, config: TrackerConfig | None = None,
-          recorded: bool = False) -> Track:
-    """The whole segmented chain (module docstring) → :class:`core.segmented.tracker.Track`.
+def _diagnose(tr: Track, epoch, far_ok, near_ok, near_status, near_rms, sigma_px, has_far):
+    """Solved fractions per segment over its epochs with its ring lit, and the warnings."""
+    solved, warnings = {}, []
+    for seg, name, ok, lit in ((FAR, "far", far_ok, tr.outer_lit),
+                               (NEAR, "near", near_ok, tr.inner_lit)):
+        if seg == FAR and not has_far:
+            continue
+        m = (epoch == seg) & lit
+        solved[name] = (int(np.sum(ok & m)), int(m.sum()))
+    for name, (k, n) in solved.items():
+        if n == 0 or k >= MIN_SOLVED * n:
+            continue
+        frac = f"{name} segment solved {k} of {n} epochs ({100.0 * k / n:.0f} %) with its ring lit"
+        if name == "near":
+            m = (epoch == NEAR) & tr.inner_lit
+            st = near_status[m]
+            few = np.mean(st == pnp.TOO_FEW)
+            rms = near_rms[m & np.isfinite(near_rms)]
+            if few > 0.5:
+                cause = ("most frames hold fewer than four inner LEDs: the inner ring is dark, "
+                         "out of view, or obs.csv names LEDs the target's \"ids\" do not")
+            elif rms.size and np.median(rms) > 10 * sigma_px:
+                cause = (f"the poses fit badly (median reprojection error {np.median(rms):.2g} px "
+                         f"against a centroid noise of {sigma_px:g} px): LED ids swapped "
+                         "(target.json \"ids\" / obs.csv point names) or a wrong camera file")
+            else:
+                cause = ("P4P failed (" + ", ".join(
+                    f"{pnp.STATUS[s]}: {int(np.sum(st == s))}" for s in np.unique(st)
+                    if s != pnp.OK) + "): LED ids swapped or a wrong camera file")
+        else:
+            cause = ("fewer than three outer LEDs located in most strobe cycles: the outer ring "
+                     "is dark or out of the line cameras' fields, the strobe order (outer.json "
+                     "\"strobe\") is wrong, or rig.json is not this rig's")
+        warnings.append(f"{frac}; likely cause: {cause}")
+    return solved, warnings
+
+
+def segment_streams(inp: ChainInput, time=None, near_index=None,
+                    near: PoseResult | None = None) -> SegmentStreams:
+    """Both segments' measurements on the clock ``time`` (default: the area-camera
+    frames): the far ring pose interpolated to every sample (camera frame), the near
+    pose at the samples whose ``near_index`` (index into the area-camera frames) is ≥ 0
+    (NaN elsewhere).  ``near``: the P4P result of the frames, if already solved."""
+    if time is None:
+        time = np.asarray(inp.near_time, float)
+        near_index = np.arange(len(time))
+    S = len(time)
+    res = _near_poses(inp) if near is None else near
+    isn = near_index >= 0
+    nt = np.full((S, 3), np.nan)
+    ne = np.full((S, 3), np.nan)
+    nvar = np.full((S, 6), np.nan)
+    nt[isn], ne[isn], nvar[isn] = (res.t[near_index[isn]], res.euler[near_index[isn]],
+                                   near_variance(res)[near_index[isn]])
+    if inp.has_far:
+        series = far_led_series(inp.rig, inp.line, inp.line_sigma_px, len(inp.outer.names),
+                                inp.survey_to_camera)
+        ft, fe, fv = far_streams(time, [s[0] for s in series], [s[1] for s in series],
+                                 [s[2] for s in series], inp.outer.points)
+    else:
+        ft = fe = np.full((S, 3), np.nan)
+        fv = np.full((S, 6), np.nan)
+    return SegmentStreams(np.asarray(time, float), ft, fe, fv, nt, ne, nvar)
+
+
+def track(inp: ChainInput, config: TrackerConfig | None = None,
+          recorded: bool = False) -> ChainResult:
+    """The whole segmented chain (module docstring) → :class:`ChainResult`.
 
     ``recorded``: the data were recorded with the rings really switched (the tracker's
     ring commands are logged, not applied); otherwise both rings are taken as always lit
     in the data (a simulation) and the tracker switches them.  A near-only input (no far
     segment) starts and stays on the near segment."""
-    streams, _ = segment_streams(time, camera, inner, near_uv, sigma_px=sigma_px, rig=rig,
-                                 line=line, outer=outer, line_sigma_px=line_sigma_px,
-                                 survey_to_camera=survey_to_camera)
-    has_far = rig is not None and line is not None and outer is not None
-    return _tracker.track(streams, config or TrackerConfig(), simulate_rings=not recorded and has_far,
-                          start_outer=has_far)
+    config = config or TrackerConfig()
+    time, epoch, near_i, cycle = _clock(inp)
+    S = len(time)
+    res = _near_poses(inp)
+    streams = segment_streams(inp, time, near_i, res)
+    isn = near_i >= 0
+    status = np.full(S, -1)
+    status[isn] = res.status[near_i[isn]]
+    rms = np.full(S, np.nan)
+    rms[isn] = res.rms_px[near_i[isn]]
+    ft, nt, ne = streams.far_t, streams.near_t, streams.near_euler
+    tr = _tracker.track(streams, config, simulate_rings=not recorded and inp.has_far,
+                        start_outer=inp.has_far, far_epoch=epoch == FAR, near_epoch=isn)
+    far_ok = np.all(np.isfinite(ft), 1)
+    near_ok = np.all(np.isfinite(nt), 1) & np.all(np.isfinite(ne), 1)
+    if not recorded and inp.has_far:      # simulated rings: a dark ring measures nothing
+        far_ok &= tr.outer_lit
+        near_ok &= tr.inner_lit
+    far_e, near_e = epoch == FAR, epoch == NEAR
+    rows = np.flatnonzero((far_e & ((tr.segment == FAR) | tr.handover))
+                          | (near_e & ((tr.segment == NEAR) | tr.handover)))
+    frame_no = np.full(S, -1, np.int64)
+    frames = np.arange(len(inp.near_time)) if inp.near_frame is None else np.asarray(inp.near_frame)
+    frame_no[isn] = frames[near_i[isn]]
+    solved, warnings = _diagnose(tr, epoch, far_ok & far_e, near_ok & near_e, status, rms,
+                                 float(inp.sigma_px), inp.has_far)
+    un = []
+    for seg, name, ok in ((FAR, "far", far_ok), (NEAR, "near", near_ok)):
+        m = epoch[rows] == seg
+        if m.any():
+            un.append(f"{int(np.sum(~ok[rows][m]))} of {int(m.sum())} {name} epochs")
+    lost = int(np.sum(tr.quality[rows] != _tracker.OK))
+    if any(not u.startswith("0 of") for u in un):
+        warnings.insert(0, f"unsolved epochs in the output: {', '.join(un)} "
+                           f"({lost} rows without a measurement of the source segment: "
+                           "quality coast or lost)")
+    return ChainResult(tr, rows, epoch, frame_no, cycle, far_ok & far_e, near_ok & near_e,
+                       status, rms, solved, tuple(warnings))
+
+
+def far_and_near_at_frames(inp: ChainInput):
+    """For ``calibrate frames``: the far segment's outer-LED positions (survey frame)
+    ``(F, n, 3)`` and covariances ``(F, n, 3, 3)`` at the area-camera frames' times, and
+    the near P4P result of those frames."""
+    if not inp.has_far:
+        raise ValueError("the far segment is needed")
+    series = far_led_series(inp.rig, inp.line, inp.line_sigma_px, len(inp.outer.names),
+                            full=True)
+    cyc = np.max([np.median(np.diff(s[0])) for s in series if len(s[0]) > 1])
+    tn = np.asarray(inp.near_time, float)
+    Y = align_strobe([s[0] for s in series], [s[1] for s in series], tn, max_gap=2.5 * cyc)
+    V = np.concatenate([align_strobe([s[0] for s in series],
+                                     [s[2].reshape(-1, 9)[:, 3 * r:3 * r + 3] for s in series],
+                                     tn, max_gap=2.5 * cyc) for r in range(3)], -1)
+    V = V.reshape(V.shape[:2] + (3, 3))
+    return Y, V, _near_poses(inp)
+
+
+def calibrate_frames(inp: ChainInput, max_range_mm: float = 8000.0,
+                     min_range_mm: float = 3000.0) -> SurveyToCamera:
+    """``survey_to_camera`` from the frames where both segments see the target within
+    ``[min_range_mm, max_range_mm]`` of the area camera
+    (:func:`core.segmented.frames.estimate_from_handover`)."""
+    from core.io.errors import InputError
+    from core.segmented.frames import estimate_from_handover
+
+    if not inp.has_far:
+        raise InputError("calibrate frames needs both segments (rig.json, outer.json, "
+                         "far_obs.csv and the area camera's obs.csv)")
+    Y, V, res = far_and_near_at_frames(inp)
+    rng = np.linalg.norm(res.t, axis=1)
+    with np.errstate(invalid="ignore"):
+        m = res.ok & (rng <= max_range_mm) & (rng >= min_range_mm)
+    return estimate_from_handover(Y[m], V[m], res.R[m], res.t[m], res.cov[m], inp.outer.points)

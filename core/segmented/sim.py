@@ -54,6 +54,12 @@ class SegmentedSimulation:
     calibration found it (what measuring uses), ``rig_true`` the simulated physical
     rig the LEDs were imaged through.
     ``tilt_time`` (T,), ``tilt`` (T, 2) rad [pitch, roll] with ``tilt_offset`` (2,).
+
+    Frames: ``rig``, ``rig_true`` and ``line_truth`` are in the *survey* frame;
+    ``survey_to_camera`` ``(R, t)`` is the true transform ``x_cam = R x_survey + t``
+    (identity unless simulated with ``survey_frame``).  ``near_frame`` (N,) the camera's
+    frame numbers (gaps: dropped frames); ``recorded``: the rings were really switched
+    (dark frames in the data, :func:`simulate_segmented`).
     """
 
     camera: PinholeCamera
@@ -76,6 +82,9 @@ class SegmentedSimulation:
     tilt_time: np.ndarray
     tilt: np.ndarray
     tilt_offset: np.ndarray
+    survey_to_camera: tuple = (np.eye(3), np.zeros(3))
+    near_frame: np.ndarray | None = None
+    recorded: bool = False
 
 
 def calibrated_line_rig(rng, line_sigma_px: float, cfg: FarConfig | None = None):
@@ -129,8 +138,19 @@ def simulate_segmented(seed: int = 0, duration_s: float = 80.0, rate_hz: float =
                        centroid_sigma_px: float = 0.03, start_mm: float = 35000.0,
                        end_mm: float = 1000.0, tilt_rate_hz: float = 50.0,
                        tilt_sigma_deg: float = 0.005, tilt_offset_deg=(0.3, -0.2),
+                       survey_frame: bool = False, recorded: bool = False,
+                       inner_range_mm: float = 8000.0, drop_fraction: float = 0.005,
                        ) -> SegmentedSimulation:
-    """Simulate the approach (see the module docstring); plain arrays out."""
+    """Simulate the approach (see the module docstring); plain arrays out.
+
+    ``survey_frame``: the far segment is surveyed in a frame rotated and shifted from
+    the camera's (:data:`SURVEY_FRAME`) — rig and LED truth are given in it.
+    ``recorded``: what hardware records — the rings really switched by the tracker's
+    commands (found by running the chain on the always-lit data), so frames of a dark
+    ring hold no LED; the inner ring unseen beyond ``inner_range_mm``;
+    ``drop_fraction`` of the line-camera and of the area-camera frames dropped (absent
+    from the data), as many line-camera peaks missed.  The always-lit part draws the
+    same random numbers as without these options."""
     rng = np.random.default_rng(seed)
     cam = near_camera()
     inner = ring_target(INNER_RING_MM, INNER_NAMES)
@@ -160,9 +180,67 @@ def simulate_segmented(seed: int = 0, duration_s: float = 80.0, rate_hz: float =
     et, _ = approach(tilt_time, duration_s, start_mm, end_mm)
     off = np.radians(np.asarray(tilt_offset_deg, float))
     tilt = et[:, [0, 2]] + off + rng.normal(0.0, np.radians(tilt_sigma_deg), (len(tilt_time), 2))
-    return SegmentedSimulation(cam, inner, outer, rig_cal, rig, time, R, c, e, uv,
-                               float(centroid_sigma_px), lt, counter, led, U, P,
-                               float(line_sigma_px), tilt_time, tilt, off)
+    sim = SegmentedSimulation(cam, inner, outer, rig_cal, rig, time, R, c, e, uv,
+                              float(centroid_sigma_px), lt, counter, led, U, P,
+                              float(line_sigma_px), tilt_time, tilt, off,
+                              near_frame=np.arange(len(time)))
+    if recorded:
+        sim = _record_switched(sim, np.random.default_rng([seed, 11]), inner_range_mm,
+                               drop_fraction)
+    if survey_frame:
+        sim = in_survey_frame(sim, *SURVEY_FRAME)
+    return sim
+
+
+#: the survey frame of ``simulate segmented --survey-frame``: ``x_cam = R x_survey + t``
+#: (a total-station frame turned and shifted against the area camera's)
+SURVEY_FRAME = (euler_to_matrix(np.radians([-95.0, 35.0, 8.0])),
+                np.array([-4200.0, 1800.0, 9500.0]))
+
+
+def in_survey_frame(sim: SegmentedSimulation, R, t) -> SegmentedSimulation:
+    """The simulation with the far segment (rigs, LED truth) expressed in a survey frame
+    with ``x_cam = R x_survey + t``; the line-camera pixels are unchanged (the same
+    physical rig), so tracking with the true transform reproduces the camera-frame run."""
+    from dataclasses import replace
+
+    from core.segmented.frames import rig_in_frame
+    R = np.asarray(R, float)
+    t = np.asarray(t, float)
+    return replace(sim, rig=rig_in_frame(sim.rig, R, t), rig_true=rig_in_frame(sim.rig_true, R, t),
+                   line_truth=(sim.line_truth - t) @ R, survey_to_camera=(R, t))
+
+
+def _record_switched(sim: SegmentedSimulation, rng, inner_range_mm, drop_fraction):
+    """The always-lit simulation as hardware records it (see :func:`simulate_segmented`)."""
+    from dataclasses import replace
+
+    from core.segmented.chain import ChainInput, track
+
+    run = track(ChainInput(sim.camera, sim.inner, sim.time, sim.near_uv, sim.centroid_sigma_px,
+                           rig=sim.rig, line=line_frames(sim), outer=sim.outer,
+                           line_sigma_px=sim.line_sigma_px))
+    ts = run.track.time
+
+    def lit_at(times, state):
+        i = np.searchsorted(ts, times, side="right") - 1
+        return np.where(i >= 0, state[np.maximum(i, 0)], state[0])
+
+    outer_on = lit_at(sim.line_time, run.track.outer_lit)
+    inner_on = lit_at(sim.time, run.track.inner_lit)
+    U = np.where(outer_on[:, None], sim.line_u, np.nan)
+    U[rng.random(U.shape) < drop_fraction] = np.nan          # missed peaks
+    truth = np.where(outer_on[:, None], sim.line_truth, np.nan)
+    led = np.where(outer_on, sim.line_led, -1)
+    far_range = np.linalg.norm(sim.t, axis=1) > inner_range_mm
+    uv = np.where((inner_on & ~far_range)[:, None, None], sim.near_uv, np.nan)
+    keep_l = rng.random(len(sim.line_time)) >= drop_fraction
+    keep_n = rng.random(len(sim.time)) >= drop_fraction
+    return replace(sim, line_time=sim.line_time[keep_l], line_counter=sim.line_counter[keep_l],
+                   line_led=led[keep_l], line_u=U[keep_l], line_truth=truth[keep_l],
+                   time=sim.time[keep_n], R=sim.R[keep_n], t=sim.t[keep_n],
+                   euler=sim.euler[keep_n], near_uv=uv[keep_n],
+                   near_frame=sim.near_frame[keep_n], recorded=True)
 
 
 def line_frames(sim: SegmentedSimulation):
@@ -174,14 +252,27 @@ def line_frames(sim: SegmentedSimulation):
     return LineFrames.from_counter(sim.line_counter, sim.line_time, sim.line_u, STROBE_PATTERN)
 
 
+def chain_input(sim: SegmentedSimulation, sigma_px: float | None = None,
+                survey_to_camera=None):
+    """The simulation as the chain's input (:class:`core.segmented.chain.ChainInput`);
+    ``survey_to_camera`` a :class:`core.segmented.frames.SurveyToCamera` (default: the
+    simulation's true transform)."""
+    from core.segmented.chain import ChainInput
+    from core.segmented.frames import SurveyToCamera
+
+    if survey_to_camera is None:
+        survey_to_camera = SurveyToCamera(*sim.survey_to_camera)
+    return ChainInput(sim.camera, sim.inner, sim.time, sim.near_uv,
+                      sim.centroid_sigma_px if sigma_px is None else sigma_px,
+                      near_frame=sim.near_frame, rig=sim.rig, line=line_frames(sim),
+                      outer=sim.outer, line_sigma_px=sim.line_sigma_px,
+                      survey_to_camera=survey_to_camera, pattern=STROBE_PATTERN)
+
+
 def streams_from_simulation(sim: SegmentedSimulation, sigma_px: float | None = None):
-    """Both segments' measurements on the tracker's clock (:class:`SegmentStreams`):
-    far = ``locate`` + strobe alignment + absolute orientation; near = planar P4P
-    (:func:`core.segmented.chain.segment_streams`)."""
+    """Both segments' measurements on the area camera's clock (:class:`SegmentStreams`,
+    both rings taken as always lit): far = ``locate`` + strobe alignment + absolute
+    orientation; near = planar P4P (the chain's steps, :mod:`core.segmented.chain`)."""
     from core.segmented.chain import segment_streams
 
-    sig = sim.centroid_sigma_px if sigma_px is None else sigma_px
-    streams, _ = segment_streams(sim.time, sim.camera, sim.inner, sim.near_uv, sigma_px=sig,
-                                 rig=sim.rig, line=line_frames(sim), outer=sim.outer,
-                                 line_sigma_px=sim.line_sigma_px)
-    return streams
+    return segment_streams(chain_input(sim, sigma_px))

@@ -86,7 +86,8 @@ class Track:
     """Tracker output, one row per sample: ``position`` (N, 3) mm, ``euler`` (N, 3) rad,
     ``sd`` (N, 6) (mm, rad) from the filter; ``segment`` (N,) FAR/NEAR (the source);
     ``handover`` (N,) both rings lit; ``quality`` (N,) OK/COAST/LOST; ``outer_lit``,
-    ``inner_lit`` (N,); ``commands``: list of ``(sample, time, command)``."""
+    ``inner_lit`` (N,); ``commands``: list of ``(sample, time, command)``; ``measured``
+    (N,) a measurement fed the output at this sample."""
 
     time: np.ndarray
     position: np.ndarray
@@ -98,6 +99,7 @@ class Track:
     outer_lit: np.ndarray
     inner_lit: np.ndarray
     commands: list = field(default_factory=list)
+    measured: np.ndarray | None = None
 
 
 class _Filter:
@@ -143,13 +145,23 @@ class _Filter:
 
 
 def track(streams: SegmentStreams, config: TrackerConfig = TrackerConfig(),
-          simulate_rings: bool = True, latency: int = 1, start_outer: bool = True) -> Track:
+          simulate_rings: bool = True, latency: int = 1, start_outer: bool = True,
+          far_epoch=None, near_epoch=None) -> Track:
     """Run the tracker over ``streams``.
 
     ``simulate_rings``: the streams hold both segments as if both rings were always lit
     (a simulation); the tracker's commands then switch the rings after ``latency``
     samples and a segment is seen only while its ring is lit.  With recorded data
     (``False``) the streams already are what the rings allowed; commands are logged.
+
+    ``far_epoch``, ``near_epoch`` (N,) bool: which samples are epochs of each segment
+    (a complete strobe cycle of the line cameras; an area-camera frame) when the clock
+    is the union of both (None: every sample is an epoch of both).  The far stream may
+    be valid between its epochs (it is interpolated), the near stream only at its own.
+    A segment is fed to the filter at its own epochs only; while the output cross-fades
+    it is fed at near epochs (where both exist); ``confirm``, ``fade`` and ``coast``
+    count epochs of the segment concerned.  ``Track.measured`` says which samples fed
+    the filter.
     """
     tm = np.asarray(streams.time, float)
     N = len(tm)
@@ -158,6 +170,10 @@ def track(streams: SegmentStreams, config: TrackerConfig = TrackerConfig(),
     near_z = np.concatenate([streams.near_t, streams.near_euler], 1)
     far_ok = np.all(np.isfinite(far_z[:, :3]), 1)
     near_ok = np.all(np.isfinite(near_z), 1)
+    far_has = np.ones(N, bool) if far_epoch is None else np.asarray(far_epoch, bool)
+    near_has = np.ones(N, bool) if near_epoch is None else np.asarray(near_epoch, bool)
+    near_ok = near_ok & near_has
+    measured = np.zeros(N, bool)
 
     q = np.array([config.q_pos] * 3 + [config.q_att] * 3)
     kf = _Filter(q, config.reset_sigma)
@@ -207,7 +223,8 @@ def track(streams: SegmentStreams, config: TrackerConfig = TrackerConfig(),
                     and fade_k < 0 and not any(p[1] == "inner" for p in pending):
                 command(k, INNER_OFF)
             want = np.isfinite(rng) and rng < config.handover_mm - config.band_mm
-            confirm_count = confirm_count + 1 if (want and inner and n_ok) else 0
+            if near_has[k]:
+                confirm_count = confirm_count + 1 if (want and inner and n_ok) else 0
             if confirm_count >= config.confirm or (not f_ok and n_ok and not outer):
                 mode, confirm_count = NEAR, 0
                 if outer and config.fade > 0 and f_ok:
@@ -222,7 +239,8 @@ def track(streams: SegmentStreams, config: TrackerConfig = TrackerConfig(),
                     and fade_k < 0 and not any(p[1] == "outer" for p in pending):
                 command(k, OUTER_OFF)
             want = np.isfinite(rng) and rng > config.handover_mm + config.band_mm
-            confirm_count = confirm_count + 1 if (want and outer and f_ok) else 0
+            if far_has[k]:
+                confirm_count = confirm_count + 1 if (want and outer and f_ok) else 0
             if confirm_count >= config.confirm or (not n_ok and f_ok and not inner):
                 mode, confirm_count = FAR, 0
                 if inner and config.fade > 0 and n_ok:
@@ -232,15 +250,18 @@ def track(streams: SegmentStreams, config: TrackerConfig = TrackerConfig(),
         hand[k] = outer and inner
 
         # ------------------------------------------------ measurement of the source
+        src_has = far_has[k] if mode == FAR else near_has[k]
         if mode == FAR:
-            z, var, ok = far_z[k], streams.far_var[k], f_ok
-            if not ok and n_ok:          # fall back on the other segment if it measures
+            z, var, ok = far_z[k], streams.far_var[k], f_ok and src_has
+            if src_has and not ok and n_ok:   # fall back on the other segment if it measures
                 z, var, ok = near_z[k], streams.near_var[k], True
         else:
             z, var, ok = near_z[k], streams.near_var[k], n_ok
-            if not ok and f_ok:
+            if src_has and not ok and f_ok:
                 z, var, ok = far_z[k], streams.far_var[k], True
-        if fade_k >= 0:
+        if fade_k >= 0 and not near_has[k]:
+            ok = src_has = False          # cross-fading: fed at near epochs only
+        elif fade_k >= 0:
             # cross-fade from the outgoing to the incoming segment over `fade` samples
             # (both rings lit), so a systematic difference between the segments is
             # spread out instead of stepped in
@@ -271,19 +292,26 @@ def track(streams: SegmentStreams, config: TrackerConfig = TrackerConfig(),
             if ok:
                 kf.update(z, var, angular)
                 missed = 0
-            else:
+            elif src_has:
                 missed += 1
             if kf.x is not None and missed <= config.coast:
                 pos[k], eul[k] = kf.x[:3, 0], wrap_angle(kf.x[3:, 0])
                 sd[k] = np.sqrt(kf.P[:, 0, 0])
                 qual[k] = OK if missed == 0 else COAST
         else:
-            missed = 0 if ok else missed + 1
+            missed = 0 if ok else missed + int(src_has)
+            if not ok and not src_has:
+                # not an epoch of the source: this sample's own segment, raw
+                if far_has[k] and f_ok:
+                    z, var, ok = far_z[k], streams.far_var[k], True
+                elif near_has[k] and n_ok:
+                    z, var, ok = near_z[k], streams.near_var[k], True
             if ok:
                 pos[k], eul[k], sd[k], qual[k] = z[:3], z[3:], np.sqrt(var), OK
+        measured[k] = ok
         if np.isfinite(pos[k, 0]):
             rng = float(np.linalg.norm(pos[k]))
-    return Track(tm, pos, eul, sd, seg, hand, qual, outer_lit, inner_lit, commands)
+    return Track(tm, pos, eul, sd, seg, hand, qual, outer_lit, inner_lit, commands, measured)
 
 
 # --------------------------------------------------------------------------- streams
