@@ -230,6 +230,57 @@ def refine_joint(cams: Sequence[LineCamera], S, U, sigma_px: float = 0.1,
     return out, Pt
 
 
+def extrinsics_covariance(cams: Sequence[LineCamera], S, U, sigma_px: float,
+                          survey_sigma: tuple[float, float] = (2.0, 2.0),
+                          method: str = "plane") -> np.ndarray:
+    """Linearised covariance (5C, 5C) of the cameras' extrinsics as calibrated from the
+    surveyed ``S`` (N, 3) and pixels ``U`` (N, C): per camera ``(δθ (3) rad, a small
+    rotation left-multiplied onto R, t1, t3 mm)``, camera after camera.
+
+    Each camera's estimate is the least-squares fit of its residuals (point-to-plane
+    distances, eq. 10, for ``method`` ``"plane"``/``"linear"``; image residuals for
+    ``"image"``/``"joint"``): ``δp_c = −J_c⁺ (B_c δS + b_c δu)``, with the pixel noise
+    ``sigma_px`` independent per observation and the survey error ``a + b·|S|`` (mm, ppm)
+    shared by every camera that sees the point — which correlates the cameras."""
+    S = np.asarray(S, float)
+    U = np.asarray(U, float)
+    N, C = U.shape
+    sig_s = survey_sigma[0] + survey_sigma[1] * 1e-6 * np.linalg.norm(S, axis=1)
+    image = method in ("image", "joint")
+    parts = []
+    for c, cam in enumerate(cams):
+        m = np.flatnonzero(np.isfinite(U[:, c]))
+
+        def res(p, P, u, cam=cam):
+            R, a, b = _apply(cam.R, p)
+            if image:
+                return cam.intrinsics.with_extrinsics(R, a, b).project(P) - u
+            return _plane_residuals(R, a, b, P, cam.normalise(u))
+
+        p0 = np.array([0.0, 0.0, 0.0, cam.t1, cam.t3])
+        P, u = S[m], U[m, c]
+        J = np.empty((len(m), 5))
+        for j, h in enumerate((1e-6, 1e-6, 1e-6, 1e-3, 1e-3)):
+            e = np.zeros(5)
+            e[j] = h
+            J[:, j] = (res(p0 + e, P, u) - res(p0 - e, P, u)) / (2 * h)
+        B = np.empty((len(m), 3))
+        for j in range(3):
+            e = np.zeros(3)
+            e[j] = 1e-3
+            B[:, j] = (res(p0, P + e, u) - res(p0, P - e, u)) / 2e-3
+        b = (res(p0, P, u + 1e-4) - res(p0, P, u - 1e-4)) / 2e-4
+        parts.append((m, np.linalg.pinv(J), B, b))
+    cov = np.zeros((5 * C, 5 * C))
+    for c, (mc, Ac, Bc, bc) in enumerate(parts):
+        cov[5 * c:5 * c + 5, 5 * c:5 * c + 5] += sigma_px ** 2 * (Ac * bc ** 2) @ Ac.T
+        for d, (md, Ad, Bd, _) in enumerate(parts):
+            common, ic, id_ = np.intersect1d(mc, md, return_indices=True)
+            w = sig_s[common] ** 2 * np.einsum("ij,ij->i", Bc[ic], Bd[id_])
+            cov[5 * c:5 * c + 5, 5 * d:5 * d + 5] += (Ac[:, ic] * w) @ Ad[:, id_].T
+    return cov
+
+
 # --------------------------------------------------------------------------- whole rig
 
 
@@ -251,6 +302,8 @@ class RigCalibration:
     located: np.ndarray
     stats: PositionStats | None
     per_camera: dict = field(default_factory=dict)
+    #: (5C, 5C) covariance of the extrinsics (:func:`extrinsics_covariance`) or None
+    cov: np.ndarray | None = None
 
     def as_dict(self) -> dict:
         d = self.rig.as_dict()
@@ -263,6 +316,12 @@ class RigCalibration:
                            "relative_error_mean_percent": 100 * s.delta_mean,
                            "points_reconstructed": s.n}
         d["residuals"] = self.per_camera
+        if self.cov is not None:
+            d["extrinsics_cov"] = {"cameras": list(self.rig.names),
+                                   "parameters": "per camera: small rotation theta_x, theta_y, "
+                                                 "theta_z (rad, left-multiplied onto R), t1, t3 "
+                                                 "(mm)",
+                                   "matrix": self.cov.tolist()}
         return d
 
 
@@ -311,7 +370,8 @@ def calibrate_rig(intrinsics: Mapping[str, LineIntrinsics] | Sequence[LineIntrin
         noise = estimate_noise(cams, S, U)
     per["noise_estimate"] = {"sigma_px": noise[0], "sigma_survey_mm": noise[1],
                              "sigma_px_used": sigma_px or noise[0]}
-    return RigCalibration(rig, method, np.asarray(ids), S, loc.points, stats, per)
+    cov = extrinsics_covariance(cams, S, U, sigma_px or noise[0], survey_sigma, method)
+    return RigCalibration(rig, method, np.asarray(ids), S, loc.points, stats, per, cov)
 
 
 def format_table1(stats: PositionStats, title: str = "Table 1: calibration points") -> str:

@@ -29,7 +29,7 @@ Units: mm, px, s, rad.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -88,7 +88,9 @@ class ChainInput:
     ``sigma_px`` centroid noise.  Far (all None for a near-only input): ``rig`` (survey
     frame), ``line``, ``outer`` (LEDs in ``strobe`` order), ``line_sigma_px``;
     ``survey_to_camera`` (None: the survey frame is the camera's); ``pattern`` the
-    strobe pattern (LED slot per frame slot, −1 dark)."""
+    strobe pattern (LED slot per frame slot, −1 dark); ``rig_cov`` the covariance of the
+    rig's extrinsics from its calibration (RIG.json ``extrinsics_cov``; for
+    ``calibrate frames``)."""
 
     camera: PinholeCamera
     inner: PlanarTarget
@@ -102,6 +104,7 @@ class ChainInput:
     line_sigma_px: float = 0.1
     survey_to_camera: SurveyToCamera | None = None
     pattern: tuple = DEFAULT_PATTERN
+    rig_cov: np.ndarray | None = None
 
     @property
     def has_far(self) -> bool:
@@ -353,37 +356,61 @@ def track(inp: ChainInput, config: TrackerConfig | None = None,
                        status, rms, solved, tuple(warnings))
 
 
-def far_and_near_at_frames(inp: ChainInput):
-    """For ``calibrate frames``: the far segment's outer-LED positions (survey frame)
-    ``(F, n, 3)`` and covariances ``(F, n, 3, 3)`` at the area-camera frames' times, and
-    the near P4P result of those frames."""
-    if not inp.has_far:
-        raise ValueError("the far segment is needed")
-    series = far_led_series(inp.rig, inp.line, inp.line_sigma_px, len(inp.outer.names),
-                            full=True)
+def _far_leds_at(inp: ChainInput, rig: LineRig, times):
+    """Outer-LED positions (survey frame) ``(F, n, 3)`` and covariances ``(F, n, 3, 3)``
+    of the far segment measured with ``rig``, interpolated to ``times``."""
+    series = far_led_series(rig, inp.line, inp.line_sigma_px, len(inp.outer.names), full=True)
     cyc = np.max([np.median(np.diff(s[0])) for s in series if len(s[0]) > 1])
-    tn = np.asarray(inp.near_time, float)
-    Y = align_strobe([s[0] for s in series], [s[1] for s in series], tn, max_gap=2.5 * cyc)
+    Y = align_strobe([s[0] for s in series], [s[1] for s in series], times, max_gap=2.5 * cyc)
     V = np.concatenate([align_strobe([s[0] for s in series],
                                      [s[2].reshape(-1, 9)[:, 3 * r:3 * r + 3] for s in series],
-                                     tn, max_gap=2.5 * cyc) for r in range(3)], -1)
-    V = V.reshape(V.shape[:2] + (3, 3))
-    return Y, V, _near_poses(inp)
+                                     times, max_gap=2.5 * cyc) for r in range(3)], -1)
+    return Y, V.reshape(V.shape[:2] + (3, 3))
 
 
 def calibrate_frames(inp: ChainInput, max_range_mm: float = 8000.0,
                      min_range_mm: float = 3000.0) -> SurveyToCamera:
-    """``survey_to_camera`` from the frames where both segments see the target within
-    ``[min_range_mm, max_range_mm]`` of the area camera
-    (:func:`core.segmented.frames.estimate_from_handover`)."""
+    """``survey_to_camera`` from the area-camera frames where both segments see the
+    target within ``[min_range_mm, max_range_mm]`` of the camera
+    (:func:`core.segmented.frames.estimate_from_handover`): the far segment's outer-LED
+    positions interpolated to each frame's time, the near P4P pose of the frame.  With
+    ``inp.rig_cov`` the far rig's calibration error is carried into the covariance
+    (derivatives of the LED positions by central differences, one standard deviation
+    per parameter)."""
     from core.io.errors import InputError
-    from core.segmented.frames import estimate_from_handover
+    from core.segmented.frames import estimate_from_handover, perturbed_rig
 
     if not inp.has_far:
         raise InputError("calibrate frames needs both segments (rig.json, outer.json, "
                          "far_obs.csv and the area camera's obs.csv)")
-    Y, V, res = far_and_near_at_frames(inp)
+    res = _near_poses(inp)
     rng = np.linalg.norm(res.t, axis=1)
     with np.errstate(invalid="ignore"):
         m = res.ok & (rng <= max_range_mm) & (rng >= min_range_mm)
-    return estimate_from_handover(Y[m], V[m], res.R[m], res.t[m], res.cov[m], inp.outer.points)
+    if not m.any():
+        raise InputError(f"no frames where both segments measure the target within "
+                         f"{min_range_mm:g}–{max_range_mm:g} mm; a run through the hand-over "
+                         "band is needed")
+    times = np.asarray(inp.near_time, float)[m]
+    # only the line frames around those times matter
+    lt = np.asarray(inp.line.time, float)
+    win = (lt >= times.min() - 0.5) & (lt <= times.max() + 0.5)
+    sub = replace(inp, line=LineFrames(lt[win], np.asarray(inp.line.u)[win],
+                                       np.asarray(inp.line.led)[win],
+                                       None if inp.line.counter is None
+                                       else np.asarray(inp.line.counter)[win]))
+    Y, V = _far_leds_at(sub, inp.rig, times)
+    jac = None
+    if inp.rig_cov is not None:
+        sd = np.sqrt(np.maximum(np.diag(inp.rig_cov), 0.0))
+        jac = np.zeros((len(sd),) + Y.shape)
+        for j, h in enumerate(sd):
+            if h <= 0:
+                continue
+            e = np.zeros(len(sd))
+            e[j] = h
+            Yp, _ = _far_leds_at(sub, perturbed_rig(inp.rig, e), times)
+            Ym, _ = _far_leds_at(sub, perturbed_rig(inp.rig, -e), times)
+            jac[j] = np.nan_to_num((Yp - Ym) / (2 * h))
+    return estimate_from_handover(Y, V, res.R[m], res.t[m], res.cov[m], inp.outer.points,
+                                  survey_jac=jac, param_cov=inp.rig_cov)

@@ -95,7 +95,7 @@ def read_track_dir(d, sigma_px: float = 0.03, line_sigma_px: float = 0.1,
     from core.far.linecam import rig_from_dict
     from core.geometry.camera import load_camera
     from core.near.pnp import load_target
-    from core.segmented.frames import load_survey_to_camera
+    from core.segmented.frames import load_survey_to_camera, rig_covariance_from_dict
 
     d = Path(d)
     warnings: list[str] = []
@@ -104,7 +104,9 @@ def read_track_dir(d, sigma_px: float = 0.03, line_sigma_px: float = 0.1,
     frames, times, uv = read_near(d, inner)
     if not ((d / "rig.json").exists() or (d / "far_obs.csv").exists()):
         return ChainInput(camera, inner, times, uv, sigma_px, near_frame=frames), warnings
-    rig = rig_from_dict(read_json(d / "rig.json"), str(d / "rig.json"))
+    rig_obj = read_json(d / "rig.json")
+    rig = rig_from_dict(rig_obj, str(d / "rig.json"))
+    rig_cov = rig_covariance_from_dict(rig_obj, rig, str(d / "rig.json"))
     outer = load_target(d / "outer.json", order="strobe")
     line = read_line_frames(rig, d / "far_obs.csv", d / "far_frames.csv")
     if survey_to_camera is None and (d / SURVEY_FILE).exists():
@@ -117,7 +119,19 @@ def read_track_dir(d, sigma_px: float = 0.03, line_sigma_px: float = 0.1,
                         "the area camera's frame; estimate it with 'posemeter calibrate frames "
                         f"{d} -o {d / SURVEY_FILE}'")
     return ChainInput(camera, inner, times, uv, sigma_px, near_frame=frames, rig=rig, line=line,
-                      outer=outer, line_sigma_px=line_sigma_px, survey_to_camera=s2c), warnings
+                      outer=outer, line_sigma_px=line_sigma_px, survey_to_camera=s2c,
+                      rig_cov=rig_cov), warnings
+
+
+def rig_record(sim) -> dict:
+    """RIG.json of the simulation's calibrated rig, with its ``extrinsics_cov``."""
+    d = sim.rig.as_dict()
+    if sim.rig_cov is not None:
+        d["extrinsics_cov"] = {"cameras": list(sim.rig.names),
+                               "parameters": "per camera: small rotation theta_x, theta_y, "
+                                             "theta_z (rad, left-multiplied onto R), t1, t3 (mm)",
+                               "matrix": np.asarray(sim.rig_cov).tolist()}
+    return d
 
 
 def write_segmented_set(sim, d: Path) -> list[str]:
@@ -128,7 +142,7 @@ def write_segmented_set(sim, d: Path) -> list[str]:
 
     d = Path(d)
     deg = np.degrees
-    write_json(d / "rig.json", sim.rig.as_dict())
+    write_json(d / "rig.json", rig_record(sim))
     write_json(d / "rig_true.json", sim.rig_true.as_dict())
     write_json(d / "camera.json", sim.camera.as_json())
     write_json(d / "target.json", target_json(sim.inner, "ids"))

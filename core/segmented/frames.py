@@ -18,9 +18,10 @@ rotation ``R ← exp([θ]×) R`` — and ``t`` mm) and as the session calibratio
   residual with each frame's 12×12 covariance — the near pose's covariance propagated to
   its four LEDs, plus the far LEDs' own), frames beyond the χ² 99.9 % quantile
   rejected iteratively, covariance ``(Σ Jᵀ W J)⁻¹`` scaled by χ²/dof when that exceeds 1,
-  plus a systematic term: the excess scatter of the estimates on four range blocks of
-  the band beyond their formal scatter (the segments' calibrations disagree in a way that
-  varies over the band, which averaging over frames does not remove).
+  plus a systematic term for the far rig's calibration error, which is common to every
+  frame and does not average out: its covariance (RIG.json ``extrinsics_cov``) carried
+  through the estimate; without it, the excess scatter of the estimates on four range
+  blocks of the band beyond their formal scatter.
 * :func:`estimate_from_surveyed_target` — a flat target of surveyed points that the area
   camera sees: its planar P4P pose (camera ← target plane) composed with the plane's fit
   to the surveyed coordinates (target plane ← survey).
@@ -114,6 +115,44 @@ def rig_in_frame(rig: LineRig, R, t) -> LineRig:
     return LineRig(tuple(cams))
 
 
+def rig_covariance_from_dict(obj, rig: LineRig, file: str | None = None) -> np.ndarray | None:
+    """The ``extrinsics_cov`` of a RIG.json (``calibrate linecams``), reordered to
+    ``rig``'s camera order; None when the file has none."""
+    rec = obj.get("extrinsics_cov") if isinstance(obj, dict) else None
+    if rec is None:
+        return None
+    names = rec.get("cameras") if isinstance(rec, dict) else None
+    if not isinstance(names, list) or sorted(names) != sorted(rig.names):
+        raise InputError("extrinsics_cov.cameras must name the rig's cameras", file)
+    M = json_get(rec, "matrix", file, "array", (5 * len(names), 5 * len(names)),
+                 where="extrinsics_cov")
+    idx = np.concatenate([5 * names.index(n) + np.arange(5) for n in rig.names])
+    return M[np.ix_(idx, idx)]
+
+
+def rig_covariance_in_frame(cov, rig: LineRig, R, t) -> np.ndarray:
+    """The extrinsics covariance of ``rig`` (camera order, per camera ``δθ, t1, t3``)
+    carried to :func:`rig_in_frame` ``(rig, R, t)``: ``δθ`` is unchanged, ``t1' = t1 +
+    r1·t`` moves with the rotation: ``δt1' = δt1 − ([R_c t]× δθ)₀`` (likewise ``t3``)."""
+    C = len(rig.cameras)
+    J = np.eye(5 * C)
+    for c, cam in enumerate(rig.cameras):
+        K = -_skew(cam.R @ np.asarray(t, float))
+        J[5 * c + 3, 5 * c:5 * c + 3] = K[0]
+        J[5 * c + 4, 5 * c:5 * c + 3] = K[2]
+    return J @ cov @ J.T
+
+
+def perturbed_rig(rig: LineRig, dp) -> LineRig:
+    """``rig`` with its extrinsics moved by ``dp`` (5C,: per camera ``δθ, δt1, δt3``)."""
+    dp = np.asarray(dp, float).reshape(-1, 5)
+    cams = []
+    for c, d in zip(rig.cameras, dp):
+        cams.append(LineCamera(c.name, c.f_px, c.u0, c.k1, c.k2, c.pixels,
+                               R=_rotvec_to_matrix(d[:3]) @ c.R, t1=c.t1 + d[3], t3=c.t3 + d[4]))
+    return LineRig(tuple(cams))
+
+
 def _skew(v):
     z = np.zeros(v.shape[:-1])
     return np.stack([np.stack([z, -v[..., 2], v[..., 1]], -1),
@@ -188,7 +227,8 @@ def fit_weighted(S, C, W, R0, t0, iterations: int = 10):
 
 def estimate_from_handover(survey_pts, survey_var, near_R, near_t, near_cov, outer_points,
                            max_iter: int = 8, quantile: float = 0.999,
-                           source: str = "hand-over", n_blocks: int = 4) -> SurveyToCamera:
+                           source: str = "hand-over", n_blocks: int = 4,
+                           survey_jac=None, param_cov=None) -> SurveyToCamera:
     """``survey_to_camera`` from frames where both segments see the target.
 
     ``survey_pts`` (F, n, 3) the far segment's outer-LED positions at the area-camera
@@ -196,6 +236,11 @@ def estimate_from_handover(survey_pts, survey_var, near_R, near_t, near_cov, out
     ``survey_var`` (F, n, 3, 3) mm²; ``near_R``, ``near_t``, ``near_cov`` the near
     pose of those frames (:class:`core.near.pnp.PoseResult` fields); ``outer_points``
     (n, 3) the outer LEDs in the target frame.  See the module docstring for the method.
+    ``survey_jac`` (P, F, n, 3): derivative of ``survey_pts`` with respect to P parameters
+    of the far segment's calibration whose covariance is ``param_cov`` (P, P) — their
+    error is common to every frame, and is carried into the transform's covariance
+    (the systematic term); without them the systematic term is estimated from range
+    blocks of the band.
     Raises :class:`InputError` when fewer than 3 frames (12 pairs) remain usable."""
     from scipy.stats import chi2 as chi2_dist
 
@@ -243,31 +288,47 @@ def estimate_from_handover(survey_pts, survey_var, near_R, near_t, near_cov, out
     dof_total = int(3 * used[keep].sum() - 6)
     chi2_dof = float(chi2_all[keep].sum() / max(dof_total, 1))
     formal = np.linalg.inv(H) * max(1.0, chi2_dof)
-    # systematic disagreement of the segments (e.g. the far rig's calibration error,
-    # which does not average out over frames): the excess scatter of the transform
-    # estimated on range blocks of the band, beyond their own formal scatter
-    rng = np.linalg.norm(np.asarray(near_t, float)[ok], axis=1)
-    kept = np.flatnonzero(keep)
-    blocks = np.array_split(kept[np.argsort(rng[kept])], n_blocks)
     excess = np.zeros(6)
-    if min(len(b) for b in blocks) >= 12:
-        est, var_k = [], []
-        for blk in blocks:
-            Rb, tb, Hb, _ = fit_weighted(Sz[blk], Cz[blk], W[blk], R, t)
-            dth = _rotation_vector(Rb @ R.T)
-            est.append(np.r_[dth, tb - t])
-            var_k.append(np.diag(np.linalg.inv(Hb)))
-        est = np.asarray(est)
-        excess = np.maximum(0.0, np.var(est, 0, ddof=1) - np.mean(var_k, 0))
-    cov = formal + np.diag(excess)
+    cov_cal = np.zeros((6, 6))
+    rng = np.linalg.norm(np.asarray(near_t, float)[ok], axis=1)
+    if survey_jac is not None and param_cov is not None:
+        # δT = −H⁻¹ Σ_f J_fᵀ W_f (R δS_f) for a calibration error δS = Σ_j ∂S/∂p_j δp_j
+        G = np.zeros((6, len(param_cov)))
+        Jf = np.zeros((F, 3 * n, 6))
+        Jf[:, :, :3] = (-_skew(Sz @ R.T)).reshape(F, 3 * n, 3)
+        for k in range(3):
+            Jf[:, k::3, 3 + k] = 1.0
+        Hinv = np.linalg.inv(H)
+        dS_all = np.asarray(survey_jac, float)[:, ok]
+        for j in range(len(param_cov)):
+            dS = np.where(used[..., None], dS_all[j], 0.0) @ R.T
+            g = np.einsum("fai,fab,fb->i", Jf[keep], W[keep], dS.reshape(F, 3 * n)[keep])
+            G[:, j] = -Hinv @ g
+        cov_cal = G @ param_cov @ G.T
+    else:
+        # systematic disagreement of the segments (e.g. the far rig's calibration error,
+        # which does not average out over frames): the excess scatter of the transform
+        # estimated on range blocks of the band, beyond their own formal scatter
+        kept = np.flatnonzero(keep)
+        blocks = np.array_split(kept[np.argsort(rng[kept])], n_blocks)
+        if min(len(b) for b in blocks) >= 12:
+            est, var_k = [], []
+            for blk in blocks:
+                Rb, tb, Hb, _ = fit_weighted(Sz[blk], Cz[blk], W[blk], R, t)
+                est.append(np.r_[_rotation_vector(Rb @ R.T), tb - t])
+                var_k.append(np.diag(np.linalg.inv(Hb)))
+            excess = np.maximum(0.0, np.var(np.asarray(est), 0, ddof=1) - np.mean(var_k, 0))
+    cov = formal + np.diag(excess) + cov_cal
     res = np.linalg.norm(np.where(used[..., None], RS + t - Cz, np.nan), axis=-1)[keep]
-    sd_sys = np.sqrt(excess)
+    sd_sys = np.sqrt(excess + np.diag(cov_cal))
     info = {"source": source, "frames": int(F), "frames_used": int(keep.sum()),
             "frames_rejected": int(F - keep.sum()), "pairs_used": int(used[keep].sum()),
             "rms_mm": float(np.sqrt(np.nanmean(res ** 2))), "max_mm": float(np.nanmax(res)),
             "chi2_per_dof": chi2_dof,
             "sd_systematic_rotation_deg": np.degrees(sd_sys[:3]).tolist(),
             "sd_systematic_t_mm": sd_sys[3:].tolist(),
+            "systematic_from": ("the far rig's calibration covariance" if param_cov is not None
+                                else "range blocks of the band"),
             "range_mm": [float(np.min(rng[keep])), float(np.max(rng[keep]))]}
     return SurveyToCamera(R, t, cov, info)
 

@@ -59,7 +59,9 @@ class SegmentedSimulation:
     ``survey_to_camera`` ``(R, t)`` is the true transform ``x_cam = R x_survey + t``
     (identity unless simulated with ``survey_frame``).  ``near_frame`` (N,) the camera's
     frame numbers (gaps: dropped frames); ``recorded``: the rings were really switched
-    (dark frames in the data, :func:`simulate_segmented`).
+    (dark frames in the data, :func:`simulate_segmented`); ``rig_cov`` (20, 20) the
+    covariance of ``rig``'s extrinsics from its calibration
+    (:func:`core.far.linecal.extrinsics_covariance`).
     """
 
     camera: PinholeCamera
@@ -85,19 +87,23 @@ class SegmentedSimulation:
     survey_to_camera: tuple = (np.eye(3), np.zeros(3))
     near_frame: np.ndarray | None = None
     recorded: bool = False
+    rig_cov: np.ndarray | None = None
 
 
-def calibrated_line_rig(rng, line_sigma_px: float, cfg: FarConfig | None = None):
+def calibrated_line_rig(rng, line_sigma_px: float, cfg: FarConfig | None = None,
+                        with_cov: bool = False):
     """The far segment's rig (:func:`core.far.sim.make_rig`) and its calibration from
-    ``cfg.n_calibration`` surveyed points seen with ``line_sigma_px`` peak noise."""
+    ``cfg.n_calibration`` surveyed points seen with ``line_sigma_px`` peak noise (and,
+    ``with_cov``, the calibration's extrinsics covariance)."""
     cfg = FarConfig() if cfg is None else cfg
     rig = make_rig(rng, cfg)
     P = sample_points(rng, rig, cfg.n_calibration, cfg)
     S = survey(rng, P, cfg)
     U = rig.project(P) + rng.normal(0.0, line_sigma_px, (len(P), len(rig)))
     ids = np.array([f"C{i + 1:03d}" for i in range(len(P))])
-    cal = calibrate_rig(tuple(c.intrinsics for c in rig.cameras), ids, S, U)
-    return rig, cal.rig
+    cal = calibrate_rig(tuple(c.intrinsics for c in rig.cameras), ids, S, U,
+                        survey_sigma=cfg.survey_sigma)
+    return (rig, cal.rig, cal.cov) if with_cov else (rig, cal.rig)
 
 
 def outer_target() -> PlanarTarget:
@@ -155,7 +161,7 @@ def simulate_segmented(seed: int = 0, duration_s: float = 80.0, rate_hz: float =
     cam = near_camera()
     inner = ring_target(INNER_RING_MM, INNER_NAMES)
     outer = outer_target()
-    rig, rig_cal = calibrated_line_rig(rng, line_sigma_px)
+    rig, rig_cal, rig_cov = calibrated_line_rig(rng, line_sigma_px, with_cov=True)
     time = np.arange(0.0, duration_s + 1e-9, 1.0 / rate_hz)
     e, c = approach(time, duration_s, start_mm, end_mm)
     R = euler_to_matrix(e)
@@ -183,7 +189,7 @@ def simulate_segmented(seed: int = 0, duration_s: float = 80.0, rate_hz: float =
     sim = SegmentedSimulation(cam, inner, outer, rig_cal, rig, time, R, c, e, uv,
                               float(centroid_sigma_px), lt, counter, led, U, P,
                               float(line_sigma_px), tilt_time, tilt, off,
-                              near_frame=np.arange(len(time)))
+                              near_frame=np.arange(len(time)), rig_cov=rig_cov)
     if recorded:
         sim = _record_switched(sim, np.random.default_rng([seed, 11]), inner_range_mm,
                                drop_fraction)
@@ -204,11 +210,12 @@ def in_survey_frame(sim: SegmentedSimulation, R, t) -> SegmentedSimulation:
     physical rig), so tracking with the true transform reproduces the camera-frame run."""
     from dataclasses import replace
 
-    from core.segmented.frames import rig_in_frame
+    from core.segmented.frames import rig_covariance_in_frame, rig_in_frame
     R = np.asarray(R, float)
     t = np.asarray(t, float)
+    cov = None if sim.rig_cov is None else rig_covariance_in_frame(sim.rig_cov, sim.rig, R, t)
     return replace(sim, rig=rig_in_frame(sim.rig, R, t), rig_true=rig_in_frame(sim.rig_true, R, t),
-                   line_truth=(sim.line_truth - t) @ R, survey_to_camera=(R, t))
+                   line_truth=(sim.line_truth - t) @ R, survey_to_camera=(R, t), rig_cov=cov)
 
 
 def _record_switched(sim: SegmentedSimulation, rng, inner_range_mm, drop_fraction):
@@ -266,7 +273,8 @@ def chain_input(sim: SegmentedSimulation, sigma_px: float | None = None,
                       sim.centroid_sigma_px if sigma_px is None else sigma_px,
                       near_frame=sim.near_frame, rig=sim.rig, line=line_frames(sim),
                       outer=sim.outer, line_sigma_px=sim.line_sigma_px,
-                      survey_to_camera=survey_to_camera, pattern=STROBE_PATTERN)
+                      survey_to_camera=survey_to_camera, pattern=STROBE_PATTERN,
+                      rig_cov=sim.rig_cov)
 
 
 def streams_from_simulation(sim: SegmentedSimulation, sigma_px: float | None = None):

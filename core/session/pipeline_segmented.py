@@ -44,7 +44,11 @@ from core.io.fileio import json_get
 from core.near.pnp import PlanarTarget, target_from_json, target_json
 from core.segmented.chain import MIN_SOLVED, ChainInput, LineFrames
 from core.segmented.chain import track as chain_track
-from core.segmented.frames import SurveyToCamera, survey_to_camera_from_json
+from core.segmented.frames import (
+    SurveyToCamera,
+    rig_covariance_from_dict,
+    survey_to_camera_from_json,
+)
 from core.segmented.tracker import TrackerConfig
 from core.session.record import record_simulation
 from core.session.replay import register_pipeline
@@ -89,6 +93,7 @@ def chain_input_from_session(streams, calibrations, config, file: str | None = N
             raise InputError(f"a segmented session needs the calibration record {name!r}", file)
     cam = camera_from_record(calibrations["camera"], file)
     rig = rig_from_dict(calibrations["line_rig"])
+    rig_cov = rig_covariance_from_dict(dict(calibrations["line_rig"]), rig, file)
     inner = target_from_record(calibrations["inner_target"], file, "ids")
     outer = target_from_record(calibrations["outer_target"], file, "strobe")
     s2c = None
@@ -103,7 +108,7 @@ def chain_input_from_session(streams, calibrations, config, file: str | None = N
     return ChainInput(cam, inner, np.asarray(ac["t"], float), uv,
                       float(config["centroid_sigma_px"]), near_frame=frames, rig=rig, line=line,
                       outer=outer, line_sigma_px=float(config["line_sigma_px"]),
-                      survey_to_camera=s2c)
+                      survey_to_camera=s2c, rig_cov=rig_cov)
 
 
 def run_chain(streams, calibrations, config, file: str | None = None):
@@ -158,7 +163,8 @@ def record_segmented_simulation(path, sim, provenance: Mapping | None = None,
               "centroid_sigma_px": float(sim.centroid_sigma_px),
               "simulate_rings": not sim.recorded,
               "line_cameras": list(sim.rig.names), "inner_points": list(sim.inner.names)}
-    calibrations = {"camera": sim.camera.as_json(), "line_rig": sim.rig.as_dict(),
+    from core.segmented.files import rig_record
+    calibrations = {"camera": sim.camera.as_json(), "line_rig": rig_record(sim),
                     "inner_target": target_record(sim.inner, "ids"),
                     "outer_target": target_record(sim.outer, "strobe")}
     frames = np.arange(len(sim.time)) if sim.near_frame is None else sim.near_frame
