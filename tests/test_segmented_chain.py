@@ -12,7 +12,7 @@ from core.io.errors import InputError
 from core.near.pnp import load_target
 from core.segmented import tracker
 from core.segmented.chain import calibrate_frames, near_variance, track
-from core.segmented.files import read_track_dir, write_segmented_set
+from core.segmented.files import read_track_dir, write_segmented_simulation
 from core.segmented.frames import SurveyToCamera
 from core.segmented.sim import (
     chain_input,
@@ -170,7 +170,7 @@ def test_swapped_inner_led_ids_warn_and_report_the_solved_fraction(sim):
 
 
 def test_target_files_need_explicit_led_identity(sim, tmp_path):
-    write_segmented_set(sim, tmp_path)
+    write_segmented_simulation(sim, tmp_path)
     outer = json.loads((tmp_path / "outer.json").read_text())
     assert outer["strobe"] == ["O1", "O2", "O3", "O4"]
     del outer["strobe"]
@@ -192,7 +192,7 @@ def test_reordered_json_keys_give_identical_results(sim, tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
     for d in (a, b):
         d.mkdir()
-        write_segmented_set(sim, d)
+        write_segmented_simulation(sim, d)
     for name in ("outer.json", "target.json"):
         obj = json.loads((b / name).read_text())
         pts = obj["points"]

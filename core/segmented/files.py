@@ -62,7 +62,7 @@ def read_near(d: Path, inner):
     """Area-camera frames: ``obs.csv`` (``frame,point,u,v[,t]``) and, when present,
     ``near_frames.csv`` (``frame,t`` of every received frame, dark ones included).
     Returns ``(frames (N,), times (N,), uv (N, n, 2))``."""
-    from core.near.observations import read_observations
+    from core.near.files import read_observations
 
     frames, uv, times = read_observations(d / "obs.csv", inner)
     nf = d / "near_frames.csv"
@@ -134,7 +134,7 @@ def rig_record(sim) -> dict:
     return d
 
 
-def write_segmented_set(sim, d: Path) -> list[str]:
+def write_segmented_simulation(sim, d: Path) -> list[str]:
     """Write a :class:`core.segmented.sim.SegmentedSimulation` as input files for
     ``track`` and ``calibrate frames`` (and ``locate`` / ``pose`` on their own)."""
     from core.near.pnp import target_json
