@@ -352,7 +352,7 @@ class Acquisition:
             if s is not None:
                 self.post("sample", s)
 
-        fp = FarPipeline(far_rig, on_result)
+        fp = FarPipeline(far_rig, on_result, survey_to_camera=self.rig.survey_to_camera())
         g = _Abandonable(fp, "far_pipeline")
         self._pipes.append(g)
         # a short queue: when the machine cannot keep up, whole batches are dropped (and

@@ -95,7 +95,7 @@ def _far_pipeline(rig, eng, rec, errors: list):
                                                        "Y": P[:, 1], "Z": P[:, 2]})
             errors.append((np.column_stack([res["X"], res["Y"], res["Z"]]) - P, P))
 
-    fp = FarPipeline(far_rig, on_result)
+    fp = FarPipeline(far_rig, on_result, survey_to_camera=rig.survey_to_camera())
     eng.subscribe(fp, "aligned", own_thread=True)
     return fp
 

@@ -6,9 +6,15 @@ every raw line with :func:`core.far.peaks.find_peaks` (or takes the board's own
 strongest peak in peak mode), and locates the LED in 3-D with
 :func:`core.far.linecam.locate` on the calibrated line-camera rig.  Results go to
 ``on_result`` as column arrays: ``t`` (s, device time), ``frame`` (counter),
-``led`` (strobe phase, -1 unknown), ``X, Y, Z`` (mm, the rig's world frame),
-``n_cams``, ``status`` (``core.far.linecam`` codes; rows that could not be solved
-keep NaN coordinates and are counted in ``stats``).
+``led`` (strobe phase, -1 unknown), ``X, Y, Z`` (mm, the rig's survey frame, or the
+area camera's frame when a ``survey_to_camera`` transform is given — the tracker's
+measuring frame, ``core.segmented.frames``), ``n_cams``, ``status``
+(``core.far.linecam`` codes; rows that could not be solved keep NaN coordinates and
+are counted in ``stats``).
+
+Both pipelines keep a :class:`core.segmented.health.HealthMonitor`: ``health()`` is the
+segment's recent solved fraction and its fault (under 50 %), the data the dashboard
+shows as a fault.
 
 Device names must be the rig's camera names (``1L``, ``1R``, ``2L``, ``2R``).
 """
@@ -26,8 +32,11 @@ from core.far.peaks import find_peaks
 
 class FarPipeline:
     def __init__(self, rig: LineRig, on_result: Callable[[dict], None] | None = None,
-                 estimator: str = "gauss3", min_snr: float = 8.0):
+                 estimator: str = "gauss3", min_snr: float = 8.0, survey_to_camera=None):
+        from core.segmented.health import HealthMonitor
         self.rig = rig
+        self.survey_to_camera = survey_to_camera
+        self.monitor = HealthMonitor("far")
         self.names = tuple(rig.names)
         self.on_result = on_result
         self.estimator = estimator
@@ -65,10 +74,18 @@ class FarPipeline:
         self.stats["located"] += int(ok.sum())
         self.stats["dark"] += int(dark.sum())               # no LED lit (strobe dark slot)
         self.stats["not_located"] += int((~ok & ~dark).sum())
+        self.monitor.add(ok[led >= 0])               # frames whose strobe slot is lit
+        P = loc.points
+        if self.survey_to_camera is not None:
+            P = self.survey_to_camera.apply(P)
         res = {"t": np.array([s.t for s in sets]), "frame": np.array([s.counter for s in sets]),
-               "led": led, "X": loc.points[:, 0], "Y": loc.points[:, 1], "Z": loc.points[:, 2],
+               "led": led, "X": P[:, 0], "Y": P[:, 1], "Z": P[:, 2],
                "n_cams": loc.n_cams.astype(np.int16), "status": loc.status.astype(np.int16)}
         return res
+
+    def health(self):
+        """The far segment's :class:`core.segmented.health.SegmentHealth`."""
+        return self.monitor.health()
 
     def __call__(self, sets: list) -> None:
         res = self.process(sets)
@@ -89,6 +106,8 @@ class NearPipeline:
     def __init__(self, camera, target, on_result: Callable[[dict], None] | None = None,
                  sigma_px: float = 0.05):
         from core.near.blobs import BlobParams
+        from core.segmented.health import HealthMonitor
+        self.monitor = HealthMonitor("near")
         self.camera, self.target = camera, target
         self.on_result = on_result
         self.sigma = sigma_px
@@ -105,22 +124,29 @@ class NearPipeline:
         if not imgs:
             return None
         uv, keep = [], []
+        lit = []
         for f in imgs:
             b = detect_frame(f.data, self.params)
             ring = identify_ring(b[:, :2], self.previous)
             self.stats["frames"] += 1
+            if len(b):
+                lit.append(len(keep))
             if np.all(np.isfinite(ring)):
                 self.previous = ring
                 uv.append(ring)
                 keep.append(f)
             else:
+                if len(b):
+                    lit[-1] = -1                    # LEDs seen, no ring: unsolved
                 self.previous = None
                 self.stats["no_ring"] += 1
         if not keep:
+            self.monitor.add([False] * len(lit))
             return None
         res = solve_planar_pose(self.camera, self.target, np.stack(uv), sigma_px=self.sigma,
                                 track=True)
         ok = res.status == POSE_OK
+        self.monitor.add([i >= 0 and bool(ok[i]) for i in lit])   # frames with LEDs seen
         self.stats["solved"] += int(ok.sum())
         self.stats["not_solved"] += int((~ok).sum())
         return {"t": np.array([f.t_device for f in keep]),
@@ -128,6 +154,10 @@ class NearPipeline:
                 "X": res.t[:, 0], "Y": res.t[:, 1], "Z": res.t[:, 2],
                 "pitch": res.euler[:, 0], "yaw": res.euler[:, 1], "roll": res.euler[:, 2],
                 "rms_px": res.rms_px, "status": res.status.astype(np.int16)}
+
+    def health(self):
+        """The near segment's :class:`core.segmented.health.SegmentHealth`."""
+        return self.monitor.health()
 
     def __call__(self, frames: list) -> None:
         res = self.process(frames)

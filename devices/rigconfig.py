@@ -5,7 +5,8 @@ Format (``docs/devices.md`` has the full description; TOML has the same keys)::
     {"kind": "posemeter-rig", "name": "...",
      "simulation": {"scene": "core", "seed": 0, "start_s": 30, "process": false},
      "calibrations": {"linecams": "linecam_rig.json", "area_camera": "camera.json",
-                   "target": "target.json"},               # paths relative to this file
+                   "target": "target.json",                # paths relative to this file
+                   "survey_to_camera": "survey_to_camera.json"},   # optional
      "engine": {"buffer_frames": 8192, "sync": ["1L", ...], "nearest": ["tilt", "area"],
                 "align_window_s": 1.0, "nearest_tol_s": 0.1, "read_timeout": 0.05},
      "devices": {"<name>": {"type": "linecam" | "tilt" | "areacam" | "replay", ...}}}
@@ -306,13 +307,24 @@ class Rig:
         return None
 
     def near_target(self):
-        """The inner LED ring: the ``target`` calibration (TARGET.json) when given, else
+        """The inner LED ring: the ``target`` calibration (TARGET.json with its explicit
+        ``"ids"``, in the order the ring identification names the LEDs) when given, else
         the 280 mm ring of seed 001."""
         from core.near.pnp import ring_target
         if "target" in self.cfg.calibrations:
             from core.near.pnp import load_target
-            return load_target(self.cfg.calibrations["target"])
+            return load_target(self.cfg.calibrations["target"], order="ids")
         return ring_target(280.0, ("I1", "I2", "I3", "I4"))
+
+    def survey_to_camera(self):
+        """The far segment's survey frame → area camera transform
+        (:class:`core.segmented.frames.SurveyToCamera`): the ``survey_to_camera``
+        calibration when given, else None (the rig's survey frame is the camera's, as
+        in the simulated scene)."""
+        if "survey_to_camera" in self.cfg.calibrations:
+            from core.segmented.frames import load_survey_to_camera
+            return load_survey_to_camera(self.cfg.calibrations["survey_to_camera"])
+        return None
 
     def calibration_records(self) -> dict[str, dict]:
         """Every calibration the pipelines use, as full records: the configured files,
