@@ -165,7 +165,7 @@ def make_docs(out_dir=ROOT / "docs" / "img", seed=0, sigma=0.03):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from core.segmented.chain import track
+    from core.segmented.chain import ChainInput, track
 
     out_dir.mkdir(parents=True, exist_ok=True)
     sim = simulate_near(seed, n_images=0, centroid_sigma_px=sigma)
@@ -176,7 +176,7 @@ def make_docs(out_dir=ROOT / "docs" / "img", seed=0, sigma=0.03):
     ft = np.full_like(res.t, np.nan)
     for d in np.unique(sim.distance_mm):
         m = sim.distance_mm == d
-        tr = track(sim.time[m], sim.camera, sim.target, sim.uv[m], sigma_px=sigma)
+        tr = track(ChainInput(sim.camera, sim.target, sim.time[m], sim.uv[m], sigma)).track
         fR[m], ft[m] = euler_to_matrix(tr.euler), tr.position
     rows = _per_distance_table(sim, res, Rc, tc, res.linear_R, res.linear_t, (fR, ft))
     lines = ["| distance | method | pitch RMS/° | pitch max/° | roll RMS/° | roll max/° | "

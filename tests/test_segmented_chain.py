@@ -14,13 +14,13 @@ from core.segmented import tracker
 from core.segmented.chain import calibrate_frames, near_variance, track
 from core.segmented.files import read_track_dir, write_segmented_simulation
 from core.segmented.frames import SurveyToCamera
+from core.segmented.sim import accuracy as sim_accuracy
 from core.segmented.sim import (
     chain_input,
     line_frames,
     simulate_segmented,
     streams_from_simulation,
 )
-from core.stats import relative_error, wrap_angle
 
 DURATION = 50.0
 
@@ -41,20 +41,9 @@ def recorded():
 
 
 def accuracy(res, s):
-    """Far δ max (%) over the far rows and near attitude error max (°) over the near rows,
-    against the truth interpolated to each row's time."""
-    tb = res.table(degrees=False)
-    t = tb["t"]
-    ok = (tb["quality"] == "ok") & (t >= s.time[0]) & (t <= s.time[-1])
-    P = np.stack([np.interp(t, s.time, s.t[:, k]) for k in range(3)], -1)
-    E = np.stack([np.interp(t, s.time, s.euler[:, k]) for k in range(3)], -1)
-    pos = np.stack([tb["X"], tb["Y"], tb["Z"]], -1)
-    eul = np.stack([tb["pitch"], tb["yaw"], tb["roll"]], -1)
-    far = ok & (tb["segment"] == "far")
-    near = ok & (tb["segment"] == "near") & (tb["epoch"] == "near")
-    rel = 100 * relative_error(pos, P)
-    att = np.degrees(np.abs(wrap_angle(eul - E)))
-    return float(np.max(rel[far])), float(np.max(att[near]))
+    """Far δ max (%) and near attitude error max (°) against the truth."""
+    f = sim_accuracy(res, s)
+    return f["far_max"], float(np.max(f["att"]))
 
 
 def test_chain_equals_the_tracker_on_its_streams_where_both_clocks_agree(sim):

@@ -25,29 +25,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from core.segmented.chain import calibrate_frames, track  # noqa: E402
 from core.segmented.frames import SurveyToCamera  # noqa: E402
+from core.segmented.sim import accuracy as figures  # noqa: E402
 from core.segmented.sim import chain_input, simulate_segmented  # noqa: E402
-from core.stats import relative_error, wrap_angle  # noqa: E402
-
-
-def figures(res, sim) -> dict:
-    tb = res.table(degrees=False)
-    t = tb["t"]
-    inside = (t >= sim.time[0]) & (t <= sim.time[-1])
-    ok = (tb["quality"] == "ok") & inside
-    P = np.stack([np.interp(t, sim.time, sim.t[:, k]) for k in range(3)], -1)
-    E = np.stack([np.interp(t, sim.time, sim.euler[:, k]) for k in range(3)], -1)
-    pos = np.stack([tb["X"], tb["Y"], tb["Z"]], -1)
-    eul = np.stack([tb["pitch"], tb["yaw"], tb["roll"]], -1)
-    far = ok & (tb["segment"] == "far")
-    near = ok & (tb["segment"] == "near") & (tb["epoch"] == "near")
-    rel = 100 * relative_error(pos, P)
-    att = np.degrees(np.abs(wrap_angle(eul - E)))
-    return {"rows": len(t), "ok": float(np.mean(tb["quality"] == "ok")),
-            "far_rows": int(np.sum(tb["segment"] == "far")),
-            "near_rows": int(np.sum(tb["segment"] == "near")),
-            "far_max": float(rel[far].max()), "far_mean": float(rel[far].mean()),
-            "near_rel": float(rel[near].max()),
-            "att": att[near].max(0), "handover": [c[1] for c in res.track.commands]}
 
 
 def run(seed: int, duration: float) -> list[tuple[str, dict, str]]:

@@ -17,6 +17,13 @@ from core.io.fileio import read_table, write_json, write_table
 from core.near.files import read_observations
 
 
+def _noise_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--sigma", type=float, default=DEFAULT_SIGMA, metavar="PX",
+                   help=f"area-camera centroid noise 1σ (default {DEFAULT_SIGMA})")
+    p.add_argument("--line-sigma", type=float, default=0.1, metavar="PX",
+                   help="line-camera peak noise 1σ (default 0.1)")
+
+
 def _add_track(p: argparse.ArgumentParser) -> None:
     p.add_argument("session", metavar="DIR",
                    help="a segmented SESSION.h5, or a directory as 'simulate segmented' writes "
@@ -36,16 +43,13 @@ def _add_track(p: argparse.ArgumentParser) -> None:
     p.add_argument("--band", type=float, default=200.0, metavar="MM",
                    help="hysteresis half-width (default 200: near below 4800, far above 5200)")
     p.add_argument("--confirm", type=int, default=3,
-                   help="good samples of the incoming segment before switching (default 3)")
+                   help="good epochs of the incoming segment before switching (default 3)")
     p.add_argument("--no-filter", action="store_true",
                    help="output each sample's raw measurement instead of the Kalman filter")
     p.add_argument("--recorded", action="store_true",
                    help="the data were recorded with the rings really switched (do not "
                         "apply the tracker's ring commands to them)")
-    p.add_argument("--sigma", type=float, default=DEFAULT_SIGMA, metavar="PX",
-                   help=f"area-camera centroid noise 1σ (default {DEFAULT_SIGMA})")
-    p.add_argument("--line-sigma", type=float, default=0.1, metavar="PX",
-                   help="line-camera peak noise 1σ (default 0.1)")
+    _noise_options(p)
     p.add_argument("--reference", metavar="REF.csv",
                    help="tilt sensor (t,pitch,roll) or turntable file: print the near segment's "
                         "per-axis errors after zero-offset estimation")
@@ -67,6 +71,11 @@ def _chain_input(args):
     ``(ChainInput, warnings, session or None)``."""
     from core.segmented.files import read_track_dir
 
+    for name in ("sigma", "line_sigma"):
+        v = getattr(args, name)
+        if not (v >= 0 and np.isfinite(v)):
+            raise InputError(f"--{name.replace('_', '-')} is {v}; a non-negative number of "
+                             "pixels is needed")
     d = Path(args.session)
     s2c = getattr(args, "survey_to_camera", None)
     if d.is_file():
@@ -150,10 +159,7 @@ def _add_calibrate_frames(p: argparse.ArgumentParser) -> None:
     p.add_argument("--min-range", type=float, default=3000.0, metavar="MM",
                    help="and beyond this range (default 3000; the far rig is calibrated on "
                         "5-35 m and extrapolates poorly much closer)")
-    p.add_argument("--sigma", type=float, default=DEFAULT_SIGMA, metavar="PX",
-                   help=f"area-camera centroid noise 1σ (default {DEFAULT_SIGMA})")
-    p.add_argument("--line-sigma", type=float, default=0.1, metavar="PX",
-                   help="line-camera peak noise 1σ (default 0.1)")
+    _noise_options(p)
     p.add_argument("--points", metavar="POINTS.csv",
                    help="instead: surveyed points id,X,Y,Z (survey frame, mm) of a flat target "
                         "that the area camera sees; with --obs")
@@ -167,7 +173,7 @@ def _add_calibrate_frames(p: argparse.ArgumentParser) -> None:
 def _run_calibrate_frames(args: argparse.Namespace) -> int:
     from core.segmented.chain import calibrate_frames
 
-    for name in ("sigma", "line_sigma", "max_range", "min_range"):
+    for name in ("max_range", "min_range"):
         v = getattr(args, name)
         if not (v >= 0 and np.isfinite(v)):
             raise InputError(f"--{name.replace('_', '-')} is {v}; a non-negative number is needed")
@@ -201,6 +207,8 @@ def _frames_from_surveyed_target(args):
     if not (args.points and args.obs):
         raise InputError("--points and --obs go together (surveyed points and the area "
                          "camera's observations of them)")
+    if not args.sigma > 0:
+        raise InputError(f"--sigma is {args.sigma}; a positive number of pixels is needed")
     pts = read_table(args.points, ["id", "X", "Y", "Z"], numeric=["X", "Y", "Z"])
     names = [str(n) for n in pts["id"]]
     if len(set(names)) != len(names):

@@ -36,6 +36,7 @@ import numpy as np
 from core.far.linecam import LineRig, locate
 from core.far.strobe import DEFAULT_PATTERN, identify
 from core.geometry.absorient import align_strobe
+from core.geometry.attitude import Attitude
 from core.geometry.camera import PinholeCamera
 from core.near import pnp
 from core.near.pnp import PlanarTarget, PoseResult, solve_planar_pose
@@ -196,7 +197,6 @@ class ChainResult:
         far_solved, near_solved, sd_X … sd_roll, outer, inner, command`` (angles in
         degrees, or rad with ``degrees=False``)."""
         tr, r = self.track, self.rows
-        a = np.degrees if degrees else (lambda x: x)
         cmd = np.full(len(tr.time), "", dtype=object)
         for k, _, name in tr.commands:
             cmd[k] = (cmd[k] + ";" + name).lstrip(";")
@@ -209,7 +209,7 @@ class ChainResult:
         meas = tr.measured if tr.measured is not None else tr.quality == _tracker.OK
         return {"frame": self.frame[r], "cycle": self.cycle[r], "t": tr.time[r],
                 "X": tr.position[r, 0], "Y": tr.position[r, 1], "Z": tr.position[r, 2],
-                "pitch": a(tr.euler[r, 0]), "yaw": a(tr.euler[r, 1]), "roll": a(tr.euler[r, 2]),
+                **Attitude(tr.euler[r]).columns(degrees),
                 "segment": np.array(SEGMENT_NAMES)[tr.segment[r]],
                 "epoch": np.array(SEGMENT_NAMES)[self.epoch[r]],
                 "handover": tr.handover[r].astype(int),
@@ -218,7 +218,7 @@ class ChainResult:
                 "far_solved": self.far_solved[r].astype(int),
                 "near_solved": self.near_solved[r].astype(int),
                 "sd_X": tr.sd[r, 0], "sd_Y": tr.sd[r, 1], "sd_Z": tr.sd[r, 2],
-                "sd_pitch": a(tr.sd[r, 3]), "sd_yaw": a(tr.sd[r, 4]), "sd_roll": a(tr.sd[r, 5]),
+                **Attitude(tr.sd[r, 3:]).columns(degrees, prefix="sd_"),
                 "outer": tr.outer_lit[r].astype(int), "inner": tr.inner_lit[r].astype(int),
                 "command": moved.astype(str)}
 

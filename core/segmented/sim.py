@@ -284,3 +284,29 @@ def streams_from_simulation(sim: SegmentedSimulation, sigma_px: float | None = N
     from core.segmented.chain import segment_streams
 
     return segment_streams(chain_input(sim, sigma_px))
+
+
+def accuracy(res, sim: SegmentedSimulation) -> dict:
+    """Figures of a chain result (:class:`core.segmented.chain.ChainResult`) against the
+    simulation's truth interpolated to each row's time: ``far_max``/``far_mean`` relative
+    position error δ (%, eq. 25) over the far rows measured, ``near_rel`` (%) and ``att``
+    (3,) max attitude error (°) over the near segment's own epochs, ``rows``, ``ok`` (the
+    share of rows with quality ok), ``far_rows``, ``near_rows``."""
+    from core.stats import relative_error, wrap_angle
+
+    tb = res.table(degrees=False)
+    t = tb["t"]
+    ok = (tb["quality"] == "ok") & (t >= sim.time[0]) & (t <= sim.time[-1])
+    P = np.stack([np.interp(t, sim.time, sim.t[:, k]) for k in range(3)], -1)
+    E = np.stack([np.interp(t, sim.time, sim.euler[:, k]) for k in range(3)], -1)
+    pos = np.stack([tb["X"], tb["Y"], tb["Z"]], -1)
+    eul = np.stack([tb["pitch"], tb["yaw"], tb["roll"]], -1)
+    far = ok & (tb["segment"] == "far")
+    near = ok & (tb["segment"] == "near") & (tb["epoch"] == "near")
+    rel = 100 * relative_error(pos, P)
+    att = np.degrees(np.abs(wrap_angle(eul - E)))
+    return {"rows": len(t), "ok": float(np.mean(tb["quality"] == "ok")),
+            "far_rows": int(np.sum(tb["segment"] == "far")),
+            "near_rows": int(np.sum(tb["segment"] == "near")),
+            "far_max": float(rel[far].max()), "far_mean": float(rel[far].mean()),
+            "near_rel": float(rel[near].max()), "att": att[near].max(0)}
