@@ -21,6 +21,10 @@ times ``t`` in s on the devices' clock):
     the newest frame of a device (``latest`` policy: display only).
 ``event``
     every :class:`devices.base.Event`.
+``health``
+    a segment's recent solved fraction (``latest`` policy, key ``"far"``/``"near"``):
+    :meth:`core.segmented.health.SegmentHealth.as_dict` — ``segment``, ``solved``,
+    ``expected``, ``fraction``, ``fault`` (under 50 %: show it as a fault), ``cause``.
 
 Far segment: the pipeline gives the lit outer LED's position per aligned set.  A
 batch (one dispatch, ≈ 20 ms at 2 kHz, several strobe cycles) becomes one sample:
@@ -353,6 +357,7 @@ class Acquisition:
                 self.post("sample", s)
 
         fp = FarPipeline(far_rig, on_result, survey_to_camera=self.rig.survey_to_camera())
+        fp.on_health = lambda h: self.post("health", h.as_dict(), key="far", latest=True)
         g = _Abandonable(fp, "far_pipeline")
         self._pipes.append(g)
         # a short queue: when the machine cannot keep up, whole batches are dropped (and
@@ -400,6 +405,7 @@ class Acquisition:
                                  "att_err_truth": att_truth})
 
         npl = NearPipeline(model, self.rig.near_target(), on_result)
+        npl.on_health = lambda h: self.post("health", h.as_dict(), key="near", latest=True)
 
         # the pipeline's own thread and queue get the camera's batches only (routed on
         # the dispatch thread), so the line boards' many batches never fill its queue

@@ -14,7 +14,7 @@ are counted in ``stats``).
 
 Both pipelines keep a :class:`core.segmented.health.HealthMonitor`: ``health()`` is the
 segment's recent solved fraction and its fault (under 50 %), the data the dashboard
-shows as a fault.
+shows as a fault; ``on_health`` (when set) gets it after every batch.
 
 Device names must be the rig's camera names (``1L``, ``1R``, ``2L``, ``2R``).
 """
@@ -37,6 +37,7 @@ class FarPipeline:
         self.rig = rig
         self.survey_to_camera = survey_to_camera
         self.monitor = HealthMonitor("far")
+        self.on_health: Callable | None = None
         self.names = tuple(rig.names)
         self.on_result = on_result
         self.estimator = estimator
@@ -91,6 +92,8 @@ class FarPipeline:
         res = self.process(sets)
         if res is not None and self.on_result is not None:
             self.on_result(res)
+        if self.on_health is not None:
+            self.on_health(self.health())
 
 
 class NearPipeline:
@@ -108,6 +111,7 @@ class NearPipeline:
         from core.near.blobs import BlobParams
         from core.segmented.health import HealthMonitor
         self.monitor = HealthMonitor("near")
+        self.on_health: Callable | None = None
         self.camera, self.target = camera, target
         self.on_result = on_result
         self.sigma = sigma_px
@@ -163,3 +167,5 @@ class NearPipeline:
         res = self.process(frames)
         if res is not None and self.on_result is not None:
             self.on_result(res)
+        if self.on_health is not None:
+            self.on_health(self.health())

@@ -42,13 +42,26 @@ def test_core_scene_is_the_core_geometry_exactly():
 def test_engine_and_far_pipeline_recover_the_simulated_led_positions():
     epoch = time.time()
     scene = CoreScene(t0=epoch - 45.0)                        # ~15 m into the approach
-    results = []
+    from core.segmented.frames import SurveyToCamera
+    results, mapped, health = [], [], []
+    s2c = SurveyToCamera(euler_to_matrix(np.radians([10.0, -20.0, 30.0])),
+                         np.array([100.0, -2000.0, 500.0]))
     with Rig(load_rig(), scene=scene, epoch=epoch) as rig:
+        assert rig.survey_to_camera() is None                  # the simulated rig: identity
         eng = rig.engine()
         far = FarPipeline(rig.linecam_rig(), results.append)
+        far.on_health = health.append
         eng.subscribe(far, "aligned")
+        eng.subscribe(FarPipeline(rig.linecam_rig(), mapped.append, survey_to_camera=s2c),
+                      "aligned")
         eng.run_for(1.0)
     r = {k: np.concatenate([x[k] for x in results]) for k in results[0]}
+    m = {k: np.concatenate([x[k] for x in mapped]) for k in mapped[0]}
+    P = np.column_stack([r["X"], r["Y"], r["Z"]])
+    np.testing.assert_allclose(np.column_stack([m["X"], m["Y"], m["Z"]]), s2c.apply(P),
+                               atol=1e-9)
+    h = far.health()
+    assert health and not h.fault and h.fraction > 0.9 and h.expected > 100
     ok = r["status"] == 0
     dark = np.asarray(scene.pattern)[r["frame"] % len(scene.pattern)] < 0
     assert ok.sum() > 1000 and far.stats["dark"] == dark.sum() and not np.any(ok & dark)
@@ -88,6 +101,7 @@ def test_near_pipeline_pose_agrees_with_truth_and_with_the_tilt_sensor():
         eng.stop()
     r = {k: np.concatenate([x[k] for x in results]) for k in results[0]}
     assert near.stats["solved"] == len(r["t"]) >= 40 and near.stats.get("no_ring", 0) == 0
+    assert not near.health().fault and near.health().fraction == 1.0
     e, _, c = scene.pose(r["t"])
     pos = np.column_stack([r["X"], r["Y"], r["Z"]])
     att = np.column_stack([r["pitch"], r["yaw"], r["roll"]])
