@@ -148,11 +148,22 @@ def test_track_a_recorded_session_file(segdir, tmp_path, capsys):
     assert code == 0, err
     assert "both rings lit" in stdout and "roll" in stdout
     tr = read_track(out)
-    ref = read_track(segdir / "track.csv") if (segdir / "track.csv").exists() else None
-    assert set(tr["segment"]) == {"far", "near"} and set(tr["quality"]) == {"ok"}
+    assert set(tr["segment"]) == {"far", "near"} and set(tr["quality"][1:]) == {"ok"}
     assert len(tr["t"]) > 5000            # one row per epoch (strobe cycles while far)
-    if ref is not None:  # the directory and the session give the same hand-over
-        assert list(tr["segment"]).index("near") == list(ref["segment"]).index("near")
+    # the directory and the session give the same track (this test makes its own
+    # directory track: it does not rely on another test having written one)
+    dir_out = tmp_path / "dir_track.csv"
+    code, _, err = run(["track", segdir, "-o", dir_out], capsys)
+    assert code == 0, err
+    ref = read_track(dir_out)
+    assert list(tr["segment"]) == list(ref["segment"])
+    assert list(tr["quality"]) == list(ref["quality"])
+    assert np.array_equal(tr["t"], ref["t"])
+    # the directory's CSV inputs hold 12 significant digits, the session full doubles
+    for k in ("X", "Y", "Z"):
+        assert np.nanmax(np.abs(tr[k] - ref[k])) < 1e-4, k          # mm
+    for k in ("pitch", "yaw", "roll"):
+        assert np.nanmax(np.abs(tr[k] - ref[k])) < 1e-5, k          # degrees
     code, _, err = run(["track", segdir / "session.h5", "-o", out, "--truth",
                         segdir / "truth.csv"], capsys)
     assert code == 2 and "--truth is for session directories" in err

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from core.geometry.attitude import Attitude, Pose
 from core.io.errors import InputError
 from core.io.fileio import read_json, read_table, write_json, write_table
 from core.segmented.chain import ChainInput, LineFrames
@@ -178,10 +179,8 @@ def write_segmented_simulation(sim, d: Path) -> list[str]:
                                 "v": sim.near_uv[..., 1].ravel()[ok],
                                 "t": np.repeat(sim.time, n)[ok]})
     write_table(d / "near_frames.csv", {"frame": frames, "t": sim.time})
-    write_table(d / "truth.csv", {"frame": frames, "t": sim.time, "X": sim.t[:, 0],
-                                  "Y": sim.t[:, 1], "Z": sim.t[:, 2],
-                                  "pitch": deg(sim.euler[:, 0]), "yaw": deg(sim.euler[:, 1]),
-                                  "roll": deg(sim.euler[:, 2])},
+    write_table(d / "truth.csv", {"frame": frames, "t": sim.time,
+                                  **Pose(sim.t, Attitude(sim.euler)).columns(degrees=True)},
                 comments=["true pose of the target (target -> area camera frame)"])
     write_table(d / "tilt.csv", {"t": sim.tilt_time, "pitch": deg(sim.tilt[:, 0]),
                                  "roll": deg(sim.tilt[:, 1])},

@@ -101,9 +101,14 @@ def chain_input_from_session(streams, calibrations, config, file: str | None = N
         s2c = survey_to_camera_from_json(dict(calibrations["survey_to_camera"]), file)
     lp, ac = streams["line_peaks"], streams["area_camera"]
     uv = np.stack([np.asarray(ac["u"], float), np.asarray(ac["v"], float)], -1)
-    counter = np.asarray(lp["counter"], np.int64) if "counter" in lp else None
-    line = LineFrames(np.asarray(lp["t"], float), np.asarray(lp["u"], float),
-                      np.asarray(lp["led"]), counter)
+    if "counter" in lp:
+        # the LED of each frame from the counter and the strobe pattern, as for a
+        # directory (the recorded ``led`` is the controller's label, kept in the stream)
+        line = LineFrames.from_counter(np.asarray(lp["counter"], np.int64),
+                                       np.asarray(lp["t"], float), np.asarray(lp["u"], float))
+    else:   # an older session: frames contiguous, the recorded labels
+        line = LineFrames(np.asarray(lp["t"], float), np.asarray(lp["u"], float),
+                          np.asarray(lp["led"]))
     frames = np.asarray(ac["frame"], np.int64) if "frame" in ac else None
     return ChainInput(cam, inner, np.asarray(ac["t"], float), uv,
                       float(config["centroid_sigma_px"]), near_frame=frames, rig=rig, line=line,
