@@ -193,3 +193,12 @@ def test_reordered_json_keys_give_identical_results(sim, tmp_path):
     tb = track(read_track_dir(b)[0]).table()
     for k in ta:
         np.testing.assert_array_equal(ta[k], tb[k], err_msg=k)
+
+
+def test_a_wrong_strobe_order_is_reported(sim):
+    from core.near.pnp import PlanarTarget
+    inp = chain_input(sim)
+    swapped = PlanarTarget(inp.outer.names, inp.outer.points[[1, 0, 2, 3]])
+    res = track(replace(inp, outer=swapped))
+    assert any("strobe order" in w for w in res.warnings), res.warnings
+    assert not any("strobe order" in w for w in track(inp).warnings)

@@ -243,9 +243,25 @@ def _clock(inp: ChainInput):
     return time[order], epoch[order], near_i[order], cycle[order]
 
 
-def _diagnose(tr: Track, epoch, far_ok, near_ok, near_status, near_rms, sigma_px, has_far):
+#: a ring fit whose median residual exceeds this many times what the LEDs' noise
+#: predicts means the LEDs are not where the target file says (order, rig)
+MAX_FIT_RATIO = 5.0
+
+
+def _diagnose(tr: Track, epoch, far_ok, near_ok, near_status, near_rms, sigma_px, has_far,
+              far_fit=()):
     """Solved fractions per segment over its epochs with its ring lit, and the warnings."""
     solved, warnings = {}, []
+    if len(far_fit) == 2 and np.any(far_ok):
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ratio = far_fit[0][far_ok] / far_fit[1][far_ok]
+        ratio = ratio[np.isfinite(ratio)]
+        if ratio.size and np.median(ratio) > MAX_FIT_RATIO:
+            warnings.append(
+                f"the outer ring fits badly: median residual "
+                f"{np.nanmedian(far_fit[0][far_ok]):.3g} mm, {np.median(ratio):.0f}× what the "
+                "LEDs' noise predicts; likely cause: the strobe order (outer.json \"strobe\") "
+                "is wrong or rig.json is not this rig's")
     for seg, name, ok, lit in ((FAR, "far", far_ok, tr.outer_lit),
                                (NEAR, "near", near_ok, tr.inner_lit)):
         if seg == FAR and not has_far:
@@ -281,11 +297,14 @@ def _diagnose(tr: Track, epoch, far_ok, near_ok, near_status, near_rms, sigma_px
 
 
 def segment_streams(inp: ChainInput, time=None, near_index=None,
-                    near: PoseResult | None = None) -> SegmentStreams:
+                    near: PoseResult | None = None, far_fit: list | None = None,
+                    ) -> SegmentStreams:
     """Both segments' measurements on the clock ``time`` (default: the area-camera
     frames): the far ring pose interpolated to every sample (camera frame), the near
     pose at the samples whose ``near_index`` (index into the area-camera frames) is ≥ 0
-    (NaN elsewhere).  ``near``: the P4P result of the frames, if already solved."""
+    (NaN elsewhere).  ``near``: the P4P result of the frames, if already solved;
+    ``far_fit``: a list that receives the ring fit's ``(rms, expected)`` mm per sample
+    (:func:`core.segmented.tracker.far_streams`)."""
     if time is None:
         time = np.asarray(inp.near_time, float)
         near_index = np.arange(len(time))
@@ -300,8 +319,11 @@ def segment_streams(inp: ChainInput, time=None, near_index=None,
     if inp.has_far:
         series = far_led_series(inp.rig, inp.line, inp.line_sigma_px, len(inp.outer.names),
                                 inp.survey_to_camera)
-        ft, fe, fv = far_streams(time, [s[0] for s in series], [s[1] for s in series],
-                                 [s[2] for s in series], inp.outer.points)
+        ft, fe, fv, rms, expected = far_streams(
+            time, [s[0] for s in series], [s[1] for s in series], [s[2] for s in series],
+            inp.outer.points, fit_residual=True)
+        if far_fit is not None:
+            far_fit.extend([rms, expected])
     else:
         ft = fe = np.full((S, 3), np.nan)
         fv = np.full((S, 6), np.nan)
@@ -320,7 +342,8 @@ def track(inp: ChainInput, config: TrackerConfig | None = None,
     time, epoch, near_i, cycle = _clock(inp)
     S = len(time)
     res = _near_poses(inp)
-    streams = segment_streams(inp, time, near_i, res)
+    fit: list = []
+    streams = segment_streams(inp, time, near_i, res, fit)
     isn = near_i >= 0
     status = np.full(S, -1)
     status[isn] = res.status[near_i[isn]]
@@ -341,7 +364,7 @@ def track(inp: ChainInput, config: TrackerConfig | None = None,
     frames = np.arange(len(inp.near_time)) if inp.near_frame is None else np.asarray(inp.near_frame)
     frame_no[isn] = frames[near_i[isn]]
     solved, warnings = _diagnose(tr, epoch, far_ok & far_e, near_ok & near_e, status, rms,
-                                 float(inp.sigma_px), inp.has_far)
+                                 float(inp.sigma_px), inp.has_far, fit)
     un = []
     for seg, name, ok in ((FAR, "far", far_ok), (NEAR, "near", near_ok)):
         m = epoch[rows] == seg

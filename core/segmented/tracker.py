@@ -334,14 +334,18 @@ def far_point_covariance(rig, P, sigma_px: float, h: float = 1e-3) -> np.ndarray
     return sigma_px ** 2 * C
 
 
-def far_streams(times, led_time, led_pos, led_var, outer_points, world_to_camera=None):
+def far_streams(times, led_time, led_pos, led_var, outer_points, world_to_camera=None,
+                fit_residual: bool = False):
     """Far-segment pose on the tracker's clock from the outer LEDs' own series.
 
     ``led_time``/``led_pos``/``led_var``: per LED k, (M_k,) s, (M_k, 3) mm and (M_k, 3)
     mm² (per-axis variance); ``outer_points`` (K, 3) target frame.  Strobe times are
     aligned (:func:`core.geometry.absorient.align_strobe`), then absolute orientation gives the
     ring pose; ``world_to_camera`` = ``(R, t)`` maps the far world frame into the
-    measuring frame.  Returns ``(t (N, 3), euler (N, 3), var (N, 6))``.
+    measuring frame.  Returns ``(t (N, 3), euler (N, 3), var (N, 6))``, and with
+    ``fit_residual`` also ``(rms (N,) mm, expected (N,) mm)``: the ring fit's RMS point
+    residual and what the LEDs' variances predict for it (a wrong LED order or rig shows
+    as rms ≫ expected).
     """
     from core.geometry.absorient import absolute_orientation, align_strobe
     from core.geometry.rotation import matrix_to_euler
@@ -364,4 +368,11 @@ def far_streams(times, led_time, led_pos, led_var, outer_points, world_to_camera
     v_att = np.stack([v_led[:, 2], v_led[:, 2], v_led[:, 0]], -1) / (0.5 * n[:, None] * r2)
     var = np.concatenate([v_c, v_att], 1)
     var[~fit.ok] = np.nan
+    if fit_residual:
+        k = np.sum(np.isfinite(Y[..., 0]), 1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            # E[Σ r²] ≈ (3k − 6)/(3k) Σ σ² for a rigid fit of k points
+            expected = np.sqrt(np.nansum(V, (1, 2)) * np.maximum(3 * k - 6, 0) / (3 * k)
+                               / np.maximum(k, 1))
+        return fit.t, matrix_to_euler(fit.R), var, np.where(fit.ok, fit.rms, np.nan), expected
     return fit.t, matrix_to_euler(fit.R), var

@@ -4,8 +4,9 @@ Session content (``docs/session_format.md``, "kind segmented"):
 
 * ``streams/line_peaks``: ``t`` (s), ``led`` (strobe slot of the lit outer LED: index
   into the outer target's ``strobe`` list; −1 dark), ``u`` ``(M, 4)`` px peak per line
-  camera in the rig's camera order (NaN: not seen), ``counter`` (frame counter; absent
-  in older sessions: frames contiguous) — every received line frame, lit or dark;
+  camera in the rig's camera order (NaN: not seen), ``counter`` (frame counter: the
+  chain tells each frame's LED from it, as for a directory; absent in older sessions:
+  frames contiguous, ``led`` as recorded) — every received line frame, lit or dark;
 * ``streams/area_camera``: ``t``, ``u``, ``v`` ``(N, 4)`` px inner-LED centroids
   (NaN: not seen; a dark frame is all NaN), in the inner target's ``ids`` order,
   ``frame`` (camera frame number) — every received camera frame;
