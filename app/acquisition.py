@@ -26,8 +26,9 @@ times ``t`` in s on the devices' clock):
     :meth:`core.segmented.health.SegmentHealth.as_dict` — ``segment``, ``solved``,
     ``expected``, ``fraction``, ``fault`` (under 50 %: show it as a fault), ``cause``.
 
-Far segment: the pipeline gives the lit outer LED's position per aligned set.  A
-batch (one dispatch, ≈ 20 ms at 2 kHz, several strobe cycles) becomes one sample:
+Far segment: the pipeline gives the lit outer LED's position per aligned set.  Every
+``FAR_SAMPLE_S`` (20 ms) of device time (at 2 kHz several strobe cycles; one dispatch, or
+a part of a call that coalesced several) becomes one sample:
 the centre is the mean of the four LEDs' mean positions
 (:func:`core.far.strobe.ring_centre`), the error the mean of the per-LED
 errors against the true LED positions.
@@ -74,6 +75,28 @@ def far_sample(res: dict, truth: Callable | None) -> dict | None:
     nan3 = np.full((1, 3), np.nan)
     return {"segment": "far", "t": np.array([t.mean()]), "pos": centre[None],
             "att": nan3, "pos_err": err[None], "att_err_tilt": nan3, "att_err_truth": nan3}
+
+
+#: a far dashboard sample covers this much device time (several strobe cycles)
+FAR_SAMPLE_S = 0.02
+
+
+def far_samples(res: dict, truth: Callable | None, every_s: float = FAR_SAMPLE_S) -> list[dict]:
+    """Dashboard samples of a far result, one per ``every_s`` of device time: however
+    many dispatches a pipeline call holds (a coalesced call after a pause holds many),
+    the dashboard gets the same time resolution."""
+    t = np.asarray(res["t"], float)
+    if len(t) == 0 or not np.isfinite(t).any():
+        return []
+    k = np.floor((t - np.nanmin(t)) / every_s)
+    k[~np.isfinite(k)] = -1
+    cuts = np.flatnonzero(np.diff(k)) + 1
+    out = []
+    for idx in np.split(np.arange(len(t)), cuts):
+        s = far_sample({c: v[idx] for c, v in res.items()}, truth)
+        if s is not None:
+            out.append(s)
+    return out
 
 
 class _TiltHistory:
@@ -145,7 +168,9 @@ class Recording:
         p = free_path(path)
         self.path = str(p)
         p.parent.mkdir(parents=True, exist_ok=True)
-        self.rec = SessionRecorder(p, "acquisition", config=acq.cfg.raw,
+        from devices.rig_beams import session_kind
+        kind, config = session_kind(acq.cfg)     # a System A rig records a "beams" session
+        self.rec = SessionRecorder(p, kind, config=config,
                                    title=f"posemeter gui acquisition on {acq.cfg.name}",
                                    provenance={"command": "posemeter gui",
                                                "rig_file": acq.cfg.path})
@@ -166,10 +191,12 @@ class Acquisition:
     """Rig + engine + pipelines + optional recording; every result goes to ``post``."""
 
     def __init__(self, rig: str | Path | None = None, post: Post | None = None,
-                 queue_batches: int = 25):
+                 queue_batches: int = 25, coalesce: bool = False):
         self.cfg = load_rig(rig)
         #: pipeline queue length (batches); beyond it batches are dropped and counted
         self.queue_batches = int(queue_batches)
+        #: a pipeline that fell behind takes every waiting batch in one call
+        self.coalesce = bool(coalesce)
         self.rig = Rig(self.cfg)
         self.post = post or (lambda *a, **k: None)
         self.engine = None
@@ -219,6 +246,11 @@ class Acquisition:
         self._own_queues = []
         self.far = self._far_pipeline(eng)
         self.near = self._near_pipeline(eng)
+        self.system_a = None
+        if self.cfg.raw.get("beams"):            # System A: app/systema.py
+            from app.systema import SystemALive
+            self.system_a = SystemALive(self, eng, self.post, self._append, self.queue_batches)
+            self._own_queues.append(self.system_a.queue)
         self._baseline = {d.name: dict(d.counters()) for d in self.rig.devices}
         self._stats = {}
         self.t0 = time.time()
@@ -350,8 +382,7 @@ class Acquisition:
                     P = truth(res["t"], res["led"])
                     self._append("reference", "far_points", {"t": res["t"], "X": P[:, 0],
                                                              "Y": P[:, 1], "Z": P[:, 2]})
-            s = far_sample(r, truth)
-            if s is not None:
+            for s in far_samples(r, truth):
                 self.post("sample", s)
 
         fp = FarPipeline(far_rig, on_result, survey_to_camera=self.rig.survey_to_camera())
@@ -361,7 +392,8 @@ class Acquisition:
         # a short queue: when the machine cannot keep up, whole batches are dropped (and
         # counted) rather than the display falling seconds behind; the raw lines are
         # recorded in full all the same, so a replay recomputes every point
-        eng.subscribe(g, "aligned", own_thread=True, max_batches=self.queue_batches)
+        eng.subscribe(g, "aligned", own_thread=True, max_batches=self.queue_batches,
+                      coalesce=self.coalesce)
         return fp
 
     def _near_pipeline(self, eng):
@@ -408,7 +440,8 @@ class Acquisition:
         # the dispatch thread), so the line boards' many batches never fill its queue
         g = _Abandonable(npl, "near_pipeline")
         self._pipes.append(g)
-        q = QueuedSubscriber(g, "near_pipeline", max_batches=self.queue_batches)
+        q = QueuedSubscriber(g, "near_pipeline", max_batches=self.queue_batches,
+                             coalesce=self.coalesce)
         self._own_queues.append(q)
 
         def near(frames) -> None:
@@ -425,6 +458,26 @@ class Acquisition:
             return False
         d.zero()
         return True
+
+    def inject(self, device: str, kind: str, n: float = 1) -> bool:
+        """Tell a simulated twin to fail (``kind`` as its ``inject``): the sim server's
+        board, an in-process board twin, or a simulated camera."""
+        srv = getattr(self.rig, "_server", None)
+        if srv is not None and device in srv.info.get("boards", {}):
+            srv.inject(device, kind, n)
+            return True
+        for t in self.rig.twins:
+            if getattr(t, "camera", None) == device and hasattr(t, "inject"):
+                t.inject(kind, n)
+                return True
+        d = self.devices.get(device)
+        if d is not None and hasattr(d, "inject"):
+            d.inject(kind, int(n))
+            return True
+        return False
+
+    def set_view(self, devices) -> None:
+        """In-process every display frame reaches the bridge (nothing to select)."""
 
     def describe(self) -> dict[str, Any]:
         return {"name": self.cfg.name, "path": self.cfg.path, "simulated": self.simulated}

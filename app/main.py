@@ -16,6 +16,7 @@ simulated twins.
 from __future__ import annotations
 
 import datetime as _dt
+import os
 import sys
 import time
 from pathlib import Path
@@ -36,6 +37,7 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
+from app import desktop
 from app.acquisition import Acquisition
 from app.dashboard import Dashboard
 from app.devicepanels import CameraPanel, LinePanel, TiltPanel
@@ -56,10 +58,20 @@ def default_session_path() -> str:
 
 class MainWindow(QMainWindow):
     def __init__(self, rig: str | None = None, autostart: bool = False,
-                 parent: QWidget | None = None):
+                 parent: QWidget | None = None, worker: bool | None = None,
+                 worker_options: dict | None = None):
         super().__init__(parent)
         self.bridge = Bridge(self)
-        self.acq = Acquisition(rig, self.bridge.post)
+        if worker is None:
+            worker = os.environ.get("POSEMETER_GUI_INPROCESS", "") in ("", "0")
+        self.worker = bool(worker)
+        if self.worker:         # acquisition and measurement in their own process
+            from app.worker import WorkerAcquisition
+            self.acq = WorkerAcquisition(rig, self.bridge.post, worker_options)
+        else:
+            self.acq = Acquisition(rig, self.bridge.post)
+        self.worker_fault: str | None = None
+        self.last_recording: str | None = None
         self.setWindowTitle(f"posemeter — {self.acq.cfg.name}")
         self.resize(1400, 900)
         self.close_stop_s: float | None = None
@@ -72,10 +84,19 @@ class MainWindow(QMainWindow):
         self.setCentralWidget(self.tabs)
         self.dashboard = Dashboard(self.bridge, simulated=self.acq.simulated)
         self.tabs.addTab(self.dashboard, "Dashboard")
+        self.system_a = None
+        if self.acq.cfg.raw.get("beams"):        # a System A rig: its dashboard first
+            from app.systema_dashboard import SystemADashboard
+            self.system_a = SystemADashboard(self.bridge)
+            self.tabs.insertTab(0, self.system_a, "System A")
+            self.tabs.setCurrentIndex(0)
         self.device_tabs = QTabWidget()
         self.panels: dict[str, object] = {}
         for d in self.acq.rig.devices:
-            if d.KIND == "tilt" or d.name in [s.name for s in self.acq.cfg.devices
+            p = self._system_a_panel(d)
+            if p is not None:
+                pass
+            elif d.KIND == "tilt" or d.name in [s.name for s in self.acq.cfg.devices
                                                if s.type == "tilt"]:
                 p = TiltPanel(d.name, self.bridge, self.acq.zero_tilt)
             elif any(s.name == d.name and s.type == "linecam" for s in self.acq.cfg.devices):
@@ -95,6 +116,9 @@ class MainWindow(QMainWindow):
         self.tabs.addTab(self.events, "Events")
         self.n_events = 0
         self.bridge.on("event", self._on_event, self)
+        self.bridge.on("worker", self._on_worker, self)
+        self.tabs.currentChanged.connect(self._view_changed)
+        self.device_tabs.currentChanged.connect(self._view_changed)
 
         self._build_toolbar()
         self.status = QLabel("stopped")
@@ -112,6 +136,18 @@ class MainWindow(QMainWindow):
         self.stats_timer.start()
         if autostart:
             self.start()
+
+    def _system_a_panel(self, d):
+        """The panel of a System A device (wall camera, turntable), else None."""
+        spec = next((s for s in self.acq.cfg.devices if s.name == d.name), None)
+        if spec is None or spec.type not in ("wallcam", "turntable"):
+            return None
+        from app.systema_dashboard import TurntablePanel, WallCameraPanel
+        if spec.type == "turntable":
+            return TurntablePanel(d.name, self.bridge)
+        marks = getattr(self.acq.rig.scene, "feature_uv", None)
+        return WallCameraPanel(d.name, self.bridge, device=d,
+                               marks_uv=marks(d.name) if marks is not None and spec.sim else None)
 
     def _add_optional_tabs(self) -> None:
         from app.reportview import ReportView
@@ -160,19 +196,47 @@ class MainWindow(QMainWindow):
             self.record_path.setText(path)
 
     # ------------------------------------------------------------------ actions
+    def _view_changed(self, *_a) -> None:
+        """Tell the acquisition which device's display frames the window shows."""
+        w = self.device_tabs.currentWidget()
+        shown = [w.name] if (w is not None and self.tabs.currentWidget() is self.device_tabs
+                             and hasattr(w, "name")) else []
+        self.acq.set_view(shown)
+
+    def _on_worker(self, d: dict) -> None:
+        """The acquisition worker died: say so, keep the window usable (Start restarts)."""
+        self.worker_fault = d.get("message", "acquisition worker died")
+        rec = d.get("recording")
+        msg = f"FAULT: {self.worker_fault}" + (
+            f"; the recording {Path(rec).name} is readable up to its last flush" if rec else "")
+        self._log_line(time.time(), "app", "error", msg + "; press Start to restart")
+        self.dashboard.running = False
+        self.act_start.setEnabled(True)
+        self.act_stop.setEnabled(False)
+        self.rec_status.setText("")
+        self.status.setText(msg + "   — press Start to restart")
+        self.status.setStyleSheet("color: #c62828")
+        for p in self.panels.values():
+            p.set_state("fault")
+
     def start(self) -> None:
         if self.acq.running:
             return
         t_start = time.time()
+        self.worker_fault = None
+        self.status.setStyleSheet("")
         if self.acq.t_stopped is not None:
             gap = t_start - self.acq.t_stopped
             self._log_line(t_start, "app", "info",
                            f"acquisition stopped {gap:.1f} s: frames the devices made "
                            "meanwhile were not asked for (not losses); counters restart at 0")
         self.dashboard.clear(t_start=t_start)
+        if self.system_a is not None:
+            self.system_a.clear(t_start)
         for p in self.panels.values():
             p.reset(t_start)
         self.acq.start()
+        self._view_changed()
         self.dashboard.running = True
         if self.record_box.isChecked():
             self._start_recording()
@@ -207,19 +271,22 @@ class MainWindow(QMainWindow):
             self.rec_status.setText(f"cannot record: {exc}")
             self.record_box.setChecked(False)
             return
+        self.last_recording = p
         self.rec_status.setText(f"● recording {Path(p).name}")
         self.rec_status.setStyleSheet("color: #c62828")
 
     # ------------------------------------------------------------------ timers and events
     def _refresh(self) -> None:
         self.dashboard.refresh()
+        if self.system_a is not None:
+            self.system_a.refresh()
         w = self.device_tabs.currentWidget()
         if w is not None and self.tabs.currentWidget() is self.device_tabs:
             w.refresh()
 
     def _poll_stats(self) -> None:
         st = self.acq.stats()
-        if not st:
+        if not st or self.worker_fault:
             return
         frames = lost = ring = 0
         for name, c in st.items():
@@ -279,7 +346,9 @@ class MainWindow(QMainWindow):
 def main(rig: str | None = None, argv: list[str] | None = None) -> int:
     """Run the application; ``rig`` a rig file (``None``: the simulated rig)."""
     app = QApplication.instance() or QApplication(list(argv) if argv else sys.argv[:1])
+    desktop.prepare(app, rig)           # icon, log file (app/desktop.py)
     win = MainWindow(rig, autostart=rig is None)
+    desktop.attach(win, rig)            # Help ▸ About, POSEMETER_QUIT_AFTER
     win.show()
     try:
         return int(app.exec())

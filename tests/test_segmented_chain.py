@@ -129,7 +129,7 @@ def test_recorded_variant_is_complete_and_as_accurate(recorded, sim):
     assert recorded.recorded and len(recorded.time) < len(sim.time)          # dropped frames
     dark = ~np.any(np.isfinite(recorded.near_uv), axis=(1, 2))
     assert dark.mean() > 0.5                                               # inner ring dark
-    assert np.all(dark[np.linalg.norm(recorded.t, axis=1) > 8000])
+    assert np.all(dark[np.linalg.norm(recorded.t_mm, axis=1) > 8000])
     assert np.mean(~np.any(np.isfinite(recorded.line_u), 1)) > 0.25       # outer ring dark
     res = track(chain_input(recorded), recorded=True)
     tb = res.table()

@@ -31,7 +31,7 @@ def test_segmented_round_trip_bit_for_bit(seg):
     assert np.array_equal(s.streams["line_peaks"]["u"], sim.line_u, equal_nan=True)
     assert np.array_equal(s.streams["area_camera"]["v"], sim.near_uv[..., 1], equal_nan=True)
     assert np.array_equal(s.streams["tilt"]["roll"], sim.tilt[:, 1])
-    assert np.array_equal(s.reference["pose"]["Z"], sim.t[:, 2])
+    assert np.array_equal(s.reference["pose"]["Z"], sim.t_mm[:, 2])
     again = segmented_pipeline(s.streams, s.calibrations, s.config)["pose"]
     for k, v in again.items():
         assert np.array_equal(v, s.results["pose"][k], equal_nan=v.dtype.kind == "f"), k
@@ -140,7 +140,7 @@ def test_report_shows_raw_lines_and_images(tmp_path):
     from core.near.sim import simulate_near
     from core.session.pipeline_far import record_far_simulation
     from core.session.pipeline_near import record_near_simulation
-    from core.session.report import _raw_figures
+    from core.session.report.figures import _raw_figures
 
     record_far_simulation(tmp_path / "far.h5", simulate_far(0, FarConfig(track_cycles=20)))
     record_near_simulation(tmp_path / "near.h5", simulate_near(0, frames_per_distance=20,

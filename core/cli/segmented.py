@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from core.cli import argtypes as at
 from core.cli.common import warn
 from core.cli.near import DEFAULT_SIGMA
 from core.cli.registry import Command
@@ -18,9 +19,9 @@ from core.near.files import read_observations
 
 
 def _noise_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--sigma", type=float, default=DEFAULT_SIGMA, metavar="PX",
+    p.add_argument("--sigma", type=at.positive_float, default=DEFAULT_SIGMA, metavar="PX",
                    help=f"area-camera centroid noise 1σ (default {DEFAULT_SIGMA})")
-    p.add_argument("--line-sigma", type=float, default=0.1, metavar="PX",
+    p.add_argument("--line-sigma", type=at.positive_float, default=0.1, metavar="PX",
                    help="line-camera peak noise 1σ (default 0.1)")
 
 
@@ -38,11 +39,11 @@ def _add_track(p: argparse.ArgumentParser) -> None:
     p.add_argument("--survey-to-camera", metavar="SURVEY_TO_CAMERA.json",
                    help="the far segment's survey frame → area camera transform (default "
                         "DIR/survey_to_camera.json, or the session's own record)")
-    p.add_argument("--handover", type=float, default=5000.0, metavar="MM",
+    p.add_argument("--handover", type=at.positive_float, default=5000.0, metavar="MM",
                    help="hand-over range (default 5000)")
-    p.add_argument("--band", type=float, default=200.0, metavar="MM",
+    p.add_argument("--band", type=at.nonnegative_float, default=200.0, metavar="MM",
                    help="hysteresis half-width (default 200: near below 4800, far above 5200)")
-    p.add_argument("--confirm", type=int, default=3,
+    p.add_argument("--confirm", type=at.positive_int, default=3,
                    help="good epochs of the incoming segment before switching (default 3)")
     p.add_argument("--no-filter", action="store_true",
                    help="output each sample's raw measurement instead of the Kalman filter")
@@ -154,9 +155,9 @@ def _add_calibrate_frames(p: argparse.ArgumentParser) -> None:
                         "holding camera.json and the area camera's view of a surveyed target")
     p.add_argument("-o", "--output", required=True, metavar="SURVEY_TO_CAMERA.json",
                    help="the transform x_cam = R x_survey + t, its covariance and residuals")
-    p.add_argument("--max-range", type=float, default=8000.0, metavar="MM",
+    p.add_argument("--max-range", type=at.nonnegative_float, default=8000.0, metavar="MM",
                    help="use frames where the target is within this range (default 8000)")
-    p.add_argument("--min-range", type=float, default=3000.0, metavar="MM",
+    p.add_argument("--min-range", type=at.nonnegative_float, default=3000.0, metavar="MM",
                    help="and beyond this range (default 3000; the far rig is calibrated on "
                         "5-35 m and extrapolates poorly much closer)")
     _noise_options(p)

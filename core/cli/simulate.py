@@ -15,6 +15,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from core.cli import argtypes as at
 from core.cli.common import output_dir
 from core.cli.near import DEFAULT_SIGMA
 from core.cli.registry import Command
@@ -58,15 +59,23 @@ def _non_negative(args, name: str, what: str = "pixels") -> None:
 # --------------------------------------------------------------------------- beams (System A)
 def _beams_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--exact", action="store_true", help="no noise at all (exact data)")
-    p.add_argument("--dropout", type=float, default=0.0,
+    p.add_argument("--dropout", type=at.float_range(0.0, 1.0, hi_open=True), default=0.0,
                    help="probability that a spot is not extracted in a frame (default 0)")
+    p.add_argument("--images", type=at.nonnegative_int, default=0, metavar="N",
+                   help="also render the wall cameras' first N frames (wall{1,2}_images.h5, "
+                        "~1.3 MB per frame and camera, for detect spots; default 0)")
 
 
 def beams_config(args):
-    """The :class:`core.system_a.sim.BeamsRigConfig` of ``--exact`` / ``--dropout``."""
+    """The :class:`core.system_a.sim.BeamsRigConfig` of ``--exact`` / ``--dropout`` /
+    ``--images``."""
     if not 0 <= args.dropout < 1:
         raise InputError(f"--dropout {args.dropout} must be in [0, 1)")
-    cfg = BeamsRigConfig(dropout=args.dropout)
+    n_img = getattr(args, "images", 0)
+    n_samples = BeamsRigConfig().n_samples
+    if not 0 <= n_img <= n_samples:
+        raise InputError(f"--images {n_img}: 0-{n_samples} frames (the sweep's samples) is needed")
+    cfg = BeamsRigConfig(dropout=args.dropout, n_images=n_img)
     return cfg.exact() if args.exact else cfg
 
 
@@ -76,12 +85,12 @@ def _beams(args):
 
 # --------------------------------------------------------------------------- near (System B)
 def _near_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--frames", type=int, default=600, help="frames per distance (default 600)")
+    p.add_argument("--frames", type=at.positive_int, default=600, help="frames per distance (default 600)")
     p.add_argument("--distances", default="1000,3000", metavar="MM,...",
                    help="target distances in mm (default 1000,3000)")
-    p.add_argument("--sigma", type=float, default=DEFAULT_SIGMA, metavar="PX",
+    p.add_argument("--sigma", type=at.nonnegative_float, default=DEFAULT_SIGMA, metavar="PX",
                    help=f"centroid noise 1σ in px (default {DEFAULT_SIGMA})")
-    p.add_argument("--images", type=int, default=12, help="LED images to render (default 12)")
+    p.add_argument("--images", type=at.nonnegative_int, default=12, help="LED images to render (default 12)")
 
 
 def _parse_distances(text: str) -> tuple[float, ...]:
@@ -106,10 +115,10 @@ def _near(args):
 
 # --------------------------------------------------------------------------- segmented
 def _segmented_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--duration", type=float, default=80.0, help="approach duration in s (default 80)")
-    p.add_argument("--sigma", type=float, default=DEFAULT_SIGMA, metavar="PX",
+    p.add_argument("--duration", type=at.positive_float, default=80.0, help="approach duration in s (default 80)")
+    p.add_argument("--sigma", type=at.nonnegative_float, default=DEFAULT_SIGMA, metavar="PX",
                    help=f"area-camera centroid noise 1σ in px (default {DEFAULT_SIGMA})")
-    p.add_argument("--line-sigma", type=float, default=0.1, metavar="PX",
+    p.add_argument("--line-sigma", type=at.nonnegative_float, default=0.1, metavar="PX",
                    help="line-camera peak noise 1σ in px (default 0.1)")
     p.add_argument("--survey-frame", action="store_true",
                    help="survey the far segment in a frame rotated and shifted from the area "
@@ -149,7 +158,7 @@ def add_common_options(p: argparse.ArgumentParser) -> None:
     """``-o DIR``, ``--seed`` and ``--no-session``: every kind has them (and ``demo``)."""
     p.add_argument("-o", "--output", required=True, metavar="DIR",
                    help="output directory (created if needed)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--seed", type=at.seed, default=0, help="random seed (default 0)")
     p.add_argument("--no-session", action="store_true",
                    help="do not write DIR/session.h5 (the run recorded as a session)")
 

@@ -9,6 +9,7 @@ import argparse
 
 import numpy as np
 
+from core.cli import argtypes as at
 from core.cli.common import warn
 from core.cli.registry import Command
 from core.geometry.attitude import Attitude
@@ -40,13 +41,13 @@ from core.system_a.planecal import load_mapping
 # --------------------------------------------------------------------------- calibrate plane
 def _add_calibrate(p: argparse.ArgumentParser) -> None:
     p.add_argument("features", metavar="FEATURES.csv", help="id,u,v,X,Y[,lines] (px, wall mm)")
-    p.add_argument("--image-size", nargs=2, type=int, required=True, metavar=("W", "H"),
+    p.add_argument("--image-size", nargs=2, type=at.int_at_least(2), required=True, metavar=("W", "H"),
                    help="image width and height in pixels")
     p.add_argument("-o", "--output", required=True, metavar="CAMERA.json")
     p.add_argument("--collinear", metavar="COLLINEAR.csv", help="more collinear sets: set,u,v,X,Y")
-    p.add_argument("--grid", type=int, default=20, metavar="N",
+    p.add_argument("--grid", type=at.int_at_least(2), default=20, metavar="N",
                    help="flexible target of about N×N points (default 20)")
-    p.add_argument("--sigma", type=float, metavar="PX",
+    p.add_argument("--sigma", type=at.positive_float, metavar="PX",
                    help="feature-extraction noise 1σ in px (default: from --repeats, else from "
                         "the homography residuals)")
     p.add_argument("--repeats", metavar="REPEATS.csv",
@@ -54,7 +55,7 @@ def _add_calibrate(p: argparse.ArgumentParser) -> None:
     p.add_argument("--check", metavar="CHECK.csv",
                    help="verification points id,u,v,X,Y not used in calibration; they select "
                         "the mapping model and are reported")
-    p.add_argument("--center", nargs=2, type=float, metavar=("CX", "CY"),
+    p.add_argument("--center", nargs=2, type=at.finite_float, metavar=("CX", "CY"),
                    help="distortion centre in px (default: image centre ((W-1)/2, (H-1)/2))")
     p.add_argument("--method", default="auto", choices=("auto",) + PLANE_METHODS,
                    help="mapping model to use (default auto: best on --check, else joint)")
@@ -80,6 +81,9 @@ def run_calibrate_plane(features_path: str, image_size, output: str, collinear: 
     W, H = image_size
     if W < 2 or H < 2:
         raise InputError(f"--image-size {W} {H}: width and height must be at least 2 px")
+    if center is not None and not (-0.5 <= center[0] <= W - 0.5 and -0.5 <= center[1] <= H - 0.5):
+        raise InputError(f"--center {center[0]:g} {center[1]:g} is outside the {W}×{H} image; a "
+                         "distortion centre on the image is needed")
     cal = calibrate_wall(feats, (W, H), repeats=rep, repeats_file=repeats, sigma=sigma,
                          sigma_source=sig_src, check=chk, extra_sets=extra, grid=grid,
                          center=center, cr_form=cr_form, method=method, file=features_path)
@@ -180,9 +184,59 @@ def _add_demo(p: argparse.ArgumentParser) -> None:
 
 def _run_demo(args) -> int:
     from core.cli.simulate import beams_config
+    from core.session.pipeline_beams import record_beams_simulation
     from core.system_a.demo import run_demo
 
-    return run_demo(args.output, args.seed, beams_config(args), session=not args.no_session)
+    return run_demo(args.output, args.seed, beams_config(args),
+                    record=None if args.no_session else record_beams_simulation)
+
+
+# --------------------------------------------------------------------------- detect spots
+def _add_detect_spots(p: argparse.ArgumentParser) -> None:
+    p.add_argument("rig", metavar="RIG.json",
+                   help="the measure-beams rig plus \"spot_start\": {\"1\": [u, v], ...} (px, first "
+                        "frame, within 40 px)")
+    p.add_argument("images", nargs="+", metavar="IMAGES.h5",
+                   help="one file per wall camera: datasets 'images' (N, H, W) and 't' (N,) s, "
+                        "attribute 'camera' (a camera of the rig)")
+    p.add_argument("-o", "--output", required=True, metavar="SPOTS.csv",
+                   help="t,spot,u,v (+ amplitude, sigma_major, sigma_minor, angle, saturated)")
+    p.add_argument("--saturation", type=at.positive_float, metavar="LEVEL",
+                   help="grey level at which the camera saturates (default: a plateau at a "
+                        "window's maximum is taken as saturated)")
+
+
+def _run_detect_spots(args) -> int:
+    from core.io.progress import Progress
+    from core.system_a.detect_spots import detect_spots, match_files, read_spot_rig
+    from core.system_a.spots import SpotParams
+    from core.system_a.wallimages import open_wall_images
+
+    if args.saturation is not None and not np.isfinite(args.saturation):
+        raise InputError(f"--saturation {args.saturation}: a finite grey level is needed")
+    rig = read_spot_rig(args.rig)
+    files = []
+    try:
+        for path in args.images:
+            files.append(open_wall_images(path))
+        by_cam = match_files(rig, files, args.rig)
+        total = 2 * sum(len(f) for f in by_cam.values())
+        with Progress("detecting spots", total) as prog:
+            table = detect_spots(rig, by_cam, SpotParams(saturation=args.saturation),
+                                 progress=prog.update)
+    finally:
+        for f in files:
+            f.close()
+    n, kept = table.n_samples, table.n_kept
+    lost = ", ".join(f"spot {k} in {m}" for k, m in table.missing.items())
+    if kept == 0:
+        raise InputError(f"no sample has all four spots (not found: {lost}, of {n} samples); "
+                         "check spot_start and the images", args.images[0])
+    if kept < n:
+        warn(f"{n - kept} of {n} samples left out (a spot not found: {lost})")
+    write_table(args.output, table.columns)
+    print(f"{4 * kept} spots in {kept} of {n} samples")
+    return 0
 
 
 COMMANDS = [
@@ -195,6 +249,12 @@ COMMANDS = [
             _run_attitude),
     Command(("measure", "beams"), "the whole System A chain from spot pixels", _add_measure,
             _run_measure),
+    Command(("detect", "spots"), "laser spots in wall-camera images, identified by beam",
+            _add_detect_spots, _run_detect_spots,
+            "Laser spots in the wall cameras' images (HDF5, one file per camera, frames\n"
+            "paired by t), each spot followed from its spot_start by continuity; sub-pixel\n"
+            "centres from an elliptical-Gaussian fit on the flat-fielded window of the learned\n"
+            "wall. The output is the input of measure beams."),
     Command(("demo", "beams"), "main job: simulate, calibrate both walls, measure a sweep, "
             "print the paper's tables", _add_demo, _run_demo),
 ]

@@ -127,8 +127,7 @@ def far_led_series(rig: LineRig, line: LineFrames, sigma_px: float, n_leds: int 
     3×3 covariance rotated as a whole, then its diagonal), or the (M, 3, 3) covariance
     with ``full=True``."""
     use = np.asarray(line.led) >= 0
-    with np.errstate(invalid="ignore"):
-        loc = locate(rig, np.asarray(line.u, float)[use])
+    loc = locate(rig, np.asarray(line.u, float)[use])
     P = loc.points
     C = far_point_covariance(rig, P, sigma_px)
     if survey_to_camera is not None:

@@ -10,7 +10,6 @@ from pathlib import Path
 
 import numpy as np
 
-from core.geometry.attitude import Attitude, Pose
 from core.io.errors import InputError
 from core.io.fileio import read_json, read_table, write_json, write_table
 from core.segmented.chain import ChainInput, LineFrames
@@ -180,7 +179,7 @@ def write_segmented_simulation(sim, d: Path) -> list[str]:
                                 "t": np.repeat(sim.time, n)[ok]})
     write_table(d / "near_frames.csv", {"frame": frames, "t": sim.time})
     write_table(d / "truth.csv", {"frame": frames, "t": sim.time,
-                                  **Pose(sim.t, Attitude(sim.euler)).columns(degrees=True)},
+                                  **sim.pose.columns(degrees=True)},
                 comments=["true pose of the target (target -> area camera frame)"])
     write_table(d / "tilt.csv", {"t": sim.tilt_time, "pitch": deg(sim.tilt[:, 0]),
                                  "roll": deg(sim.tilt[:, 1])},

@@ -31,6 +31,7 @@ import numpy as np
 from core.far.linecal import calibrate_rig
 from core.far.linecam import LineRig
 from core.far.sim import STROBE_PATTERN, FarConfig, make_rig, sample_points, survey
+from core.geometry.attitude import Attitude, Pose
 from core.geometry.camera import PinholeCamera
 from core.geometry.rotation import euler_to_matrix
 from core.near.pnp import PlanarTarget, ring_target
@@ -45,7 +46,7 @@ class SegmentedSimulation:
     """One simulated approach.
 
     Tracker clock (area-camera frames, N): ``time`` (N,) s; truth ``R`` (N, 3, 3)
-    target → measuring frame, ``t`` (N, 3) mm (ring centre), ``euler`` (N, 3) rad;
+    target → measuring frame, ``t_mm`` (N, 3) mm (ring centre), ``euler`` (N, 3) rad;
     ``near_uv`` (N, 4, 2) px noisy inner-LED centroids (NaN outside the image).
     Line-camera frames (M): ``line_time`` (M,) s, ``line_counter`` (M,) frame counter,
     ``line_led`` (M,) index of the lit outer LED (−1: the dark slot), ``line_u``
@@ -71,7 +72,7 @@ class SegmentedSimulation:
     rig_true: LineRig
     time: np.ndarray
     R: np.ndarray
-    t: np.ndarray
+    t_mm: np.ndarray
     euler: np.ndarray
     near_uv: np.ndarray
     centroid_sigma_px: float
@@ -88,6 +89,11 @@ class SegmentedSimulation:
     near_frame: np.ndarray | None = None
     recorded: bool = False
     rig_cov: np.ndarray | None = None
+
+    @property
+    def pose(self) -> Pose:
+        """The true pose ``(t_mm, euler)`` as a :class:`core.geometry.attitude.Pose`."""
+        return Pose(self.t_mm, Attitude(self.euler))
 
 
 def calibrated_line_rig(rng, line_sigma_px: float, cfg: FarConfig | None = None,
@@ -239,13 +245,13 @@ def _record_switched(sim: SegmentedSimulation, rng, inner_range_mm, drop_fractio
     U[rng.random(U.shape) < drop_fraction] = np.nan          # missed peaks
     truth = np.where(outer_on[:, None], sim.line_truth, np.nan)
     led = np.where(outer_on, sim.line_led, -1)
-    far_range = np.linalg.norm(sim.t, axis=1) > inner_range_mm
+    far_range = np.linalg.norm(sim.t_mm, axis=1) > inner_range_mm
     uv = np.where((inner_on & ~far_range)[:, None, None], sim.near_uv, np.nan)
     keep_l = rng.random(len(sim.line_time)) >= drop_fraction
     keep_n = rng.random(len(sim.time)) >= drop_fraction
     return replace(sim, line_time=sim.line_time[keep_l], line_counter=sim.line_counter[keep_l],
                    line_led=led[keep_l], line_u=U[keep_l], line_truth=truth[keep_l],
-                   time=sim.time[keep_n], R=sim.R[keep_n], t=sim.t[keep_n],
+                   time=sim.time[keep_n], R=sim.R[keep_n], t_mm=sim.t_mm[keep_n],
                    euler=sim.euler[keep_n], near_uv=uv[keep_n],
                    near_frame=sim.near_frame[keep_n], recorded=True)
 
@@ -297,7 +303,7 @@ def accuracy(res, sim: SegmentedSimulation) -> dict:
     tb = res.table(degrees=False)
     t = tb["t"]
     ok = (tb["quality"] == "ok") & (t >= sim.time[0]) & (t <= sim.time[-1])
-    P = np.stack([np.interp(t, sim.time, sim.t[:, k]) for k in range(3)], -1)
+    P = np.stack([np.interp(t, sim.time, sim.t_mm[:, k]) for k in range(3)], -1)
     E = np.stack([np.interp(t, sim.time, sim.euler[:, k]) for k in range(3)], -1)
     pos = np.stack([tb["X"], tb["Y"], tb["Z"]], -1)
     eul = np.stack([tb["pitch"], tb["yaw"], tb["roll"]], -1)
