@@ -10,7 +10,10 @@ from app.cli import main
 
 
 def run(args, capsys):
-    code = main([str(a) for a in args])
+    try:
+        code = main([str(a) for a in args])
+    except SystemExit as e:                  # argparse: a bad option value
+        code = e.code
     out, err = capsys.readouterr()
     return code, out, err
 
