@@ -2,10 +2,11 @@
 
 Offline and fast: the sdist is built from a copy of the package sources, the wheel from
 the unpacked sdist (so the sdist is proven complete), both with setuptools' PEP 517
-hooks and no build isolation (the ``test`` extra brings setuptools>=68 and wheel).  In an
-environment made before that extra existed (setuptools < 70.1 without ``wheel``: no
-``bdist_wheel``), the wheel is built by ``pip wheel`` with build isolation instead, which
-fetches the build requirements from the package registry.  The wheel goes into a fresh venv with ``--no-deps``; the
+hooks and no build isolation (the ``test`` extra brings setuptools>=77 and wheel).  In an
+environment made before that extra existed (setuptools < 77, which cannot read the SPDX
+licence string, or without ``bdist_wheel``), both are built with the build requirements
+of ``pyproject.toml`` installed into a scratch directory from the package registry
+(what pip's build isolation does).  The wheel goes into a fresh venv with ``--no-deps``; the
 heavy dependencies (numpy, PySide6, …) are made visible from this interpreter's
 site-packages by a ``.pth`` file (a path in a ``.pth`` file does not run that directory's
 own ``.pth`` files, so the editable install of the source tree stays invisible).
@@ -30,30 +31,40 @@ SOURCES = ("pyproject.toml", "README.md", "core", "devices", "app", "resources")
 IGNORE = shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info")
 
 
-def _hook(src: Path, call: str) -> str:
-    """Run ``setuptools.build_meta.<call>`` in ``src``; returns the file name it made."""
-    code = f"import sys; from setuptools import build_meta as b; print(b.{call})"
+def _hook(src: Path, call: str, backend: Path | None = None) -> str:
+    """Run ``setuptools.build_meta.<call>`` in ``src`` (with the setuptools installed in
+    ``backend`` when given); returns the file name it made.  A warning of the backend
+    (a deprecated ``pyproject.toml`` form) fails the build."""
+    code = ("import warnings; warnings.simplefilter('error'); "
+            f"from setuptools import build_meta as b; print(b.{call})")
+    env = _clean_env(**({"PYTHONPATH": str(backend)} if backend else {}))
     r = subprocess.run([sys.executable, "-c", code], cwd=src, capture_output=True,
-                       text=True, timeout=300)
+                       text=True, timeout=300, env=env)
     assert r.returncode == 0, r.stderr[-3000:]
     return r.stdout.strip().splitlines()[-1]
 
 
-def _can_build_wheels_offline() -> bool:
-    """setuptools here has ``bdist_wheel`` (>= 70.1 has its own; older ones need wheel)."""
-    return (importlib.util.find_spec("setuptools.command.bdist_wheel") is not None
-            or importlib.util.find_spec("wheel") is not None)
+def _can_build_offline() -> bool:
+    """setuptools here reads the SPDX licence string (>= 77) and has ``bdist_wheel``
+    (>= 70.1 has its own; older ones need wheel)."""
+    import setuptools
+    major = int(setuptools.__version__.split(".")[0])
+    return major >= 77 and (importlib.util.find_spec("setuptools.command.bdist_wheel")
+                            is not None or importlib.util.find_spec("wheel") is not None)
 
 
-def _build_wheel(src: Path, dist: Path) -> str:
-    if _can_build_wheels_offline():
-        return _hook(src, f"build_wheel({str(dist)!r})")
-    before = set(dist.glob("*.whl"))
-    r = subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w",
-                        str(dist), str(src)], capture_output=True, text=True, timeout=600)
+def _build_backend(tmp: Path) -> Path | None:
+    """None when this environment builds; else a directory holding ``pyproject.toml``'s
+    build requirements, installed from the package registry."""
+    if _can_build_offline():
+        return None
+    import tomllib
+    req = tomllib.loads((ROOT / "pyproject.toml").read_text())["build-system"]["requires"]
+    target = tmp / "backend"
+    r = subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--target",
+                        str(target), *req], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
-    (made,) = set(dist.glob("*.whl")) - before
-    return made.name
+    return target
 
 
 def _clean_env(**extra: str) -> dict[str, str]:
@@ -74,11 +85,12 @@ def installed(tmp_path_factory) -> dict[str, Path]:
         else:
             shutil.copy2(p, src / name)
     dist = tmp / "dist"
-    sdist = dist / _hook(src, f"build_sdist({str(dist)!r})")
+    backend = _build_backend(tmp)
+    sdist = dist / _hook(src, f"build_sdist({str(dist)!r})", backend)
     with tarfile.open(sdist) as tf:
         tf.extractall(tmp / "unpacked", filter="data")
     (unpacked,) = (tmp / "unpacked").iterdir()
-    wheel = dist / _build_wheel(unpacked, dist)
+    wheel = dist / _hook(unpacked, f"build_wheel({str(dist)!r})", backend)
     assert wheel.suffix == ".whl"
 
     venv = tmp / "venv"
