@@ -13,6 +13,7 @@ from core.io.arrays import check_frames, read_image
 from core.io.errors import InputError
 from core.io.fileio import read_table, write_json, write_table
 from core.io.h5 import h5_dataset, open_h5, read_dataset
+from core.near.pnp import target_json  # noqa: F401  (TARGET.json; with "ids" for track)
 
 
 def read_observations(path, target):
@@ -105,10 +106,6 @@ def load_images(paths):
     return out
 
 
-def target_json(target) -> dict:
-    """A planar target as ``TARGET.json`` holds it: ``{"points": {name: [X, Y, Z]}}`` (mm)."""
-    return {"points": {n: p.tolist() for n, p in zip(target.names, target.points)}}
-
 
 def _write_h5_images(path: Path, images, frames) -> None:
     import h5py
@@ -130,7 +127,7 @@ def write_near_simulation(sim, d: Path) -> list[str]:
     commands' input files; returns the names written."""
     deg = np.degrees
     write_json(d / "camera.json", sim.camera.as_json())
-    write_json(d / "target.json", target_json(sim.target))
+    write_json(d / "target.json", target_json(sim.target, "ids"))
     F, n = sim.uv.shape[:2]
     fr = np.repeat(np.arange(F), n)
     names = np.tile(np.array(sim.target.names), F)
