@@ -202,3 +202,18 @@ def test_a_wrong_strobe_order_is_reported(sim):
     res = track(replace(inp, outer=swapped))
     assert any("strobe order" in w for w in res.warnings), res.warnings
     assert not any("strobe order" in w for w in track(inp).warnings)
+
+
+def test_recorded_rings_switched_otherwise_are_named(recorded):
+    """Recorded data where this run does not hand over (swapped inner ids) while the
+    recording did: the far rows after the recording's outer-off are lost, and the warning
+    says the recording's outer ring is dark there, beside the near segment's own."""
+    res = track(chain_input(recorded), recorded=True)
+    assert not [w for w in res.warnings if "dark in the recording" in w], res.warnings
+    bad = track(replace(chain_input(recorded), near_uv=recorded.near_uv[:, [1, 0, 2, 3]]),
+                recorded=True)
+    dark = [w for w in bad.warnings if "outer ring is dark in the recording" in w]
+    assert len(dark) == 1, bad.warnings
+    t_off = [c[1] for c in res.track.commands if c[2] == "outer-off"][0]
+    assert abs(float(dark[0].split("from t = ")[1].split(" s")[0]) - t_off) < 0.2
+    assert any("near segment solved 0 of" in w and "LED ids" in w for w in bad.warnings)

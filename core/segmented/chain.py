@@ -247,10 +247,47 @@ def _clock(inp: ChainInput):
 MAX_FIT_RATIO = 5.0
 
 
+#: in recorded data, a ring dark in more than this share of the epochs where the run has
+#: it lit means the recording switched the rings otherwise than this run
+MAX_DARK_SHARE = 0.1
+
+
+def _ring_seen(inp: ChainInput, time, epoch):
+    """Recorded data: per sample, whether the data show the outer ring (a line-camera
+    peak within the sample's strobe cycle) and the inner ring (an inner LED in the
+    frame)."""
+    outer = np.zeros(len(time), bool)
+    inner = np.zeros(len(time), bool)
+    if inp.has_far:
+        lt = np.asarray(inp.line.time, float)
+        seen_t = lt[np.any(np.isfinite(np.asarray(inp.line.u, float)), 1)]
+        fe = np.flatnonzero(epoch == FAR)
+        if seen_t.size and fe.size > 1:
+            half = 0.6 * np.median(np.diff(time[fe]))
+            j = np.clip(np.searchsorted(seen_t, time[fe]), 1, max(seen_t.size - 1, 1))
+            d = np.minimum(np.abs(seen_t[j] - time[fe]), np.abs(seen_t[j - 1] - time[fe]))
+            outer[fe] = d <= half
+    return outer, inner
+
+
 def _diagnose(tr: Track, epoch, far_ok, near_ok, near_status, near_rms, sigma_px, has_far,
-              far_fit=()):
-    """Solved fractions per segment over its epochs with its ring lit, and the warnings."""
+              far_fit=(), seen=None):
+    """Solved fractions per segment over its epochs with its ring lit, and the warnings.
+    ``seen``: recorded data, per segment the samples where the data show its ring."""
     solved, warnings = {}, []
+    if seen is not None:
+        for seg, name, lit in ((FAR, "far", tr.outer_lit), (NEAR, "near", tr.inner_lit)):
+            if seg == FAR and not has_far:
+                continue
+            m = (epoch == seg) & lit
+            dark = m & ~seen[name]
+            if m.any() and dark.sum() > MAX_DARK_SHARE * m.sum():
+                ring = "outer" if seg == FAR else "inner"
+                warnings.append(
+                    f"the {ring} ring is dark in the recording at {int(dark.sum())} of "
+                    f"{int(m.sum())} {name} epochs where this run has it lit (from t = "
+                    f"{tr.time[dark][0]:.2f} s): the recording switched the rings otherwise "
+                    "than this run does (its hand-over, or a ring that went dark)")
     if len(far_fit) == 2 and np.any(far_ok):
         with np.errstate(invalid="ignore", divide="ignore"):
             ratio = far_fit[0][far_ok] / far_fit[1][far_ok]
@@ -362,8 +399,14 @@ def track(inp: ChainInput, config: TrackerConfig | None = None,
     frame_no = np.full(S, -1, np.int64)
     frames = np.arange(len(inp.near_time)) if inp.near_frame is None else np.asarray(inp.near_frame)
     frame_no[isn] = frames[near_i[isn]]
+    seen = None
+    if recorded:
+        outer_seen, inner_seen = _ring_seen(inp, time, epoch)
+        lit_frame = np.any(np.isfinite(np.asarray(inp.near_uv, float)), axis=(1, 2))
+        inner_seen[isn] = lit_frame[near_i[isn]]
+        seen = {"far": outer_seen, "near": inner_seen}
     solved, warnings = _diagnose(tr, epoch, far_ok & far_e, near_ok & near_e, status, rms,
-                                 float(inp.sigma_px), inp.has_far, fit)
+                                 float(inp.sigma_px), inp.has_far, fit, seen)
     un = []
     for seg, name, ok in ((FAR, "far", far_ok), (NEAR, "near", near_ok)):
         m = epoch[rows] == seg
