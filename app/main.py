@@ -71,6 +71,7 @@ class MainWindow(QMainWindow):
         else:
             self.acq = Acquisition(rig, self.bridge.post)
         self.worker_fault: str | None = None
+        self.watched: set[str] = set()
         self.last_recording: str | None = None
         self.setWindowTitle(f"posemeter — {self.acq.cfg.name}")
         self.resize(1400, 900)
@@ -199,11 +200,20 @@ class MainWindow(QMainWindow):
 
     # ------------------------------------------------------------------ actions
     def _view_changed(self, *_a) -> None:
-        """Tell the acquisition which device's display frames the window shows."""
+        """Tell the acquisition which devices' display frames the window needs: the
+        device panel on screen, and any device a widget asked for (:meth:`watch_device`)."""
         w = self.device_tabs.currentWidget()
-        shown = [w.name] if (w is not None and self.tabs.currentWidget() is self.device_tabs
-                             and hasattr(w, "name")) else []
-        self.acq.set_view(shown)
+        shown = {w.name} if (w is not None and self.tabs.currentWidget() is self.device_tabs
+                             and hasattr(w, "name")) else set()
+        self.acq.set_view(sorted(shown | self.watched))
+
+    def watch_device(self, name: str, on: bool = True) -> None:
+        """Have the display frames (newest line / image) of device ``name`` delivered
+        through the bridge while its panel is not on screen (e.g. a wizard grabbing a
+        wall image).  With the worker process, only watched or shown devices' frames
+        cross to the GUI process."""
+        (self.watched.add if on else self.watched.discard)(name)
+        self._view_changed()
 
     def _on_worker(self, d: dict) -> None:
         """The acquisition worker died: say so, keep the window usable (Start restarts)."""

@@ -73,6 +73,23 @@ def _profile_top(text: str, n: int = 10) -> list[str]:
     return rows
 
 
+def _system_a_rig(fps: int) -> str:
+    """The System A rig with both wall cameras at ``fps`` (a temporary file, absolute
+    calibration paths)."""
+    import json
+
+    from devices.rigconfig import SYSTEM_A_RIG
+    raw = json.loads(SYSTEM_A_RIG.read_text())
+    for c in raw["beams"]["cameras"].values():
+        c["calibration"] = str((SYSTEM_A_RIG.parent / c["calibration"]).resolve())
+    for d in raw["devices"].values():
+        if d.get("type") == "wallcam":
+            d["fps"] = fps
+    p = Path(tempfile.gettempdir()) / f"posemeter_bench_rig_system_a_{fps}.json"
+    p.write_text(json.dumps(raw))
+    return str(p)
+
+
 def _acquire_peaks(seconds: float) -> dict:
     """Headless ``posemeter acquire`` with the four boards at 10 kHz in peak mode."""
     import json
@@ -133,6 +150,7 @@ def run() -> str:
              ["resources/app_rig_near.json"]),
             ("System A rig (`rig_system_a.json`), worker process",
              ["resources/rig_system_a.json"])]
+    rigs.append(("System A rig, wall cameras at 100 fps, worker process", [_system_a_rig(100)]))
     rows = []
     for name, args in rigs:
         d = _measure(args, seconds)

@@ -44,6 +44,15 @@ def test_worker_starts_streams_and_stops_on_close(qtbot):
     assert img.shape == (720, 1280) and img.dtype == np.uint8 and 5 < img.mean() < 30
     w.device_tabs.setCurrentWidget(w.panels["1L"])
     qtbot.waitUntil(lambda: w.panels["1L"].peak_u is not None, timeout=10000)
+    # a panel not on screen gets no frames, unless a widget watches its device
+    w.tabs.setCurrentWidget(w.dashboard)
+    qtbot.wait(300)
+    n_area = w.panels["area"].frame.counter
+    qtbot.wait(500)
+    assert w.panels["area"].frame.counter == n_area
+    w.watch_device("area")
+    qtbot.waitUntil(lambda: w.panels["area"].frame.counter > n_area, timeout=10000)
+    w.watch_device("area", False)
     qtbot.waitUntil(lambda: w.acq.stats().get("1L", {}).get("delivered", 0) > 1000,
                     timeout=10000)
     pid = w.acq.pid
