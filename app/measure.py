@@ -70,7 +70,8 @@ def main(argv=None) -> int:
 
     t0 = time.time()
     kw = {"worker": False} if args.inprocess else {
-        "worker_options": {"profile": args.profile + ".worker"} if args.profile else {}}
+        "worker_options": {"profile": args.profile + ".worker", "close_timeout_s": 30.0}
+        if args.profile else {}}
     w = MainWindow(args.rig, **kw)
     w.show()
     spin(0.2)

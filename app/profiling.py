@@ -6,6 +6,10 @@ recorder's writer.  :func:`start` installs a hook (``threading.setprofile``) tha
 gives every thread started afterwards its own ``cProfile.Profile``;
 :func:`stop` merges them (and the calling thread's) into one ``pstats.Stats``.
 No Qt, no app imports: the worker process uses it too.
+
+The timer is each thread's own CPU time (``time.thread_time``), not the wall clock: on
+a shared machine a wall-time profile is full of waits (select, locks, sleeps) and of
+time the thread spent descheduled; the CPU-time profile says where the CPU goes.
 """
 
 from __future__ import annotations
@@ -15,14 +19,19 @@ import io
 import pstats
 import sys
 import threading
+import time
 
 _profiles: list[cProfile.Profile] = []
 _lock = threading.Lock()
 
 
+def _new() -> cProfile.Profile:
+    return cProfile.Profile(time.thread_time)
+
+
 def _hook(*_a) -> None:
     sys.setprofile(None)              # replace the bootstrap hook by a real profiler
-    p = cProfile.Profile()
+    p = _new()
     with _lock:
         _profiles.append(p)
     p.enable()
@@ -30,7 +39,7 @@ def _hook(*_a) -> None:
 
 def start() -> None:
     threading.setprofile(_hook)
-    p = cProfile.Profile()
+    p = _new()
     with _lock:
         _profiles.append(p)
     p.enable()

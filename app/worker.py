@@ -622,7 +622,7 @@ class WorkerAcquisition:
                 self.conn.send(("close",))
             except (OSError, BrokenPipeError):
                 pass
-            self.proc.join(CLOSE_TIMEOUT_S)
+            self.proc.join(float(self.options.get("close_timeout_s", CLOSE_TIMEOUT_S)))
             if self.proc.is_alive():
                 self.counts["killed_on_close"] += 1
                 self.proc.terminate()

@@ -95,14 +95,30 @@ class Aligner:
         self.stats["complete_sets" if complete else "incomplete_sets"] += 1
         t = sum(f.t_device for f in slot.values()) / len(slot)
         near, dts = {}, {}
+        tol = self.tol
         for name, dq in self._recent.items():
+            n = len(dq)
+            # a device's frames come in time order: bisect for the first frame at or
+            # after t; the nearest is it or the one before (a tie goes to the later).
+            # O(log history) per set: the sets can lag the nearest devices' newest
+            # frames by a whole history when the dispatcher is behind.
+            if not n or dq[0].t_device - t > tol or t - dq[-1].t_device > tol:
+                continue
+            lo, hi = 0, n
+            while lo < hi:
+                mid = (lo + hi) // 2
+                if dq[mid].t_device < t:
+                    lo = mid + 1
+                else:
+                    hi = mid
             best = None
-            for g in reversed(dq):
+            if lo < n:
+                best = (dq[lo], dq[lo].t_device - t)
+            if lo > 0:
+                g = dq[lo - 1]
                 d = g.t_device - t
-                if best is None or abs(d) < abs(best[1]):
+                if best is None or -d < best[1]:
                     best = (g, d)
-                if d < -self.tol:
-                    break
-            if best is not None and abs(best[1]) <= self.tol:
+            if best is not None and abs(best[1]) <= tol:
                 near[name], dts[name] = best
         return AlignedSet(counter, t, dict(slot), near, dts, complete)
