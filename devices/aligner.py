@@ -46,6 +46,8 @@ class Aligner:
         self._newest = None
         self._latest: dict[str, int] = {}
         self._emitted: dict[str, int] = {}           # newest counter emitted, per device
+        self._ordered = True                         # pending slots made in counter order
+        self._max_key = -1
         self.stats: collections.Counter[str] = collections.Counter()
 
     def feed(self, frames: Iterable[Frame]) -> list[AlignedSet]:
@@ -63,6 +65,10 @@ class Aligner:
                     self.stats["late_frames"] += 1       # its set was already emitted
                     continue
                 slot = self._pending[f.counter] = {}
+                if f.counter < self._max_key:       # a slot older than one pending
+                    self._ordered = False
+                else:
+                    self._max_key = f.counter
             slot[f.device] = f
             self._latest[f.device] = f.counter
             if self._newest is None or f.t_device > self._newest:
@@ -76,12 +82,25 @@ class Aligner:
         """Emit, incomplete, the sets that can no longer complete: every sync device has
         moved past them (a device's frames come in counter order), or they are
         ``window_s`` older (device time) than the newest frame (a device went silent)."""
-        if not self._pending or self._newest is None:
+        if not self._pending:
+            self._ordered, self._max_key = True, -1
+            return []
+        if self._newest is None:
             return []
         limit = self._newest - self.window_s
         passed = min(self._latest.get(n, -1) for n in self.sync)
-        old = sorted(k for k, slot in self._pending.items()
-                     if k < passed or next(iter(slot.values())).t_device <= limit)
+        if self._ordered:
+            # slots were created in counter order: the ones to expire are a prefix (the
+            # usual case, no scan of every pending slot per dispatch)
+            old = []
+            for k, slot in self._pending.items():
+                if k < passed or next(iter(slot.values())).t_device <= limit:
+                    old.append(k)
+                else:
+                    break
+        else:
+            old = sorted(k for k, slot in self._pending.items()
+                         if k < passed or next(iter(slot.values())).t_device <= limit)
         return [self._make(c, self._pending.pop(c), False) for c in old]
 
     def flush(self) -> list[AlignedSet]:

@@ -52,3 +52,37 @@ def test_a_set_lagging_a_whole_history_is_attached_or_not_in_one_step():
     assert s.nearest["cam"].counter == 10 and s.dt["cam"] == -0.25 * dt
     s = _set(a, 101.0 + 10.5 * dt)                        # halfway: the later frame
     assert s.nearest["cam"].counter == 11
+
+
+class _FullScan(Aligner):
+    """The aligner with the full scan of pending sets in every expire (the reference)."""
+
+    def expire(self):
+        self._ordered = False
+        return super().expire()
+
+
+def test_expire_prefix_equals_a_full_scan():
+    """Boards that lag, drop frames, deliver out of order and go silent: the sets
+    emitted (and when) are the same as with a full scan of the pending sets."""
+    rng = random.Random(5)
+    for _ in range(40):
+        a, b = Aligner(["1L", "1R", "2L"], window_s=0.05), _FullScan(["1L", "1R", "2L"],
+                                                                       window_s=0.05)
+        lag = {n: rng.randint(0, 30) for n in a.sync}
+        silent = rng.choice([None, "2L"])
+        frames = []
+        for c in range(400):
+            for n in a.sync:
+                if rng.random() < 0.03 or (n == silent and c > 200):
+                    continue                      # lost, or the board went silent
+                frames.append((c + lag[n] + rng.random() * 3, Frame(n, c, c / 2000, c / 2000,
+                                                                      "line", None)))
+        frames.sort(key=lambda x: x[0])          # arrival order: lags and jitter
+        got, ref = [], []
+        for k in range(0, len(frames), 17):      # dispatches of 17 frames
+            batch = [f for _, f in frames[k:k + 17]]
+            for al, out in ((a, got), (b, ref)):
+                out += [(s.counter, s.complete) for s in al.feed(batch)]
+                out += [(s.counter, s.complete, "x") for s in al.expire()]
+        assert got == ref
