@@ -99,8 +99,16 @@ class Aligner:
                 else:
                     break
         else:
-            old = sorted(k for k, slot in self._pending.items()
-                         if k < passed or next(iter(slot.values())).t_device <= limit)
+            old, last, ordered = [], -1, True
+            for k, slot in self._pending.items():
+                if k < passed or next(iter(slot.values())).t_device <= limit:
+                    old.append(k)
+                if k < last:
+                    ordered = False
+                last = max(last, k)
+            old.sort()
+            if ordered:                     # in order again: the prefix scan from now on
+                self._ordered, self._max_key = True, last
         return [self._make(c, self._pending.pop(c), False) for c in old]
 
     def flush(self) -> list[AlignedSet]:
