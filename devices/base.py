@@ -24,6 +24,8 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any, Callable, Mapping, NamedTuple
 
+import numpy as np
+
 from devices.params import Param, Params
 
 
@@ -188,3 +190,27 @@ def counter_gap(last: int | None, counter: int, modulo: int = 1 << 32) -> int:
     if d == 0 or d > modulo // 2:
         return -1
     return d - 1
+
+
+def strongest_peaks(datas) -> tuple[np.ndarray, np.ndarray]:
+    """The strongest peak (highest amplitude; the first of equals) of each peak-mode
+    frame's ``data`` (n_i, 3): ``best`` (n, 3) (NaN for a frame without peaks) and the
+    peak counts (n,).  One vectorised pass per batch — boards in peak mode send 10 000
+    frames/s each, so no numpy call per frame on this path."""
+    n = len(datas)
+    lens = np.fromiter((len(d) for d in datas), np.int64, n)
+    best = np.full((n, 3), np.nan)
+    nz = lens > 0
+    if not nz.any():
+        return best, lens
+    rows = np.concatenate([d for d in datas if len(d)]).reshape(-1, 3)
+    if np.all(lens[nz] == 1):
+        best[nz] = rows
+        return best, lens
+    frame = np.repeat(np.flatnonzero(nz), lens[nz])
+    order = np.lexsort((-rows[:, 1], frame))             # per frame, strongest first
+    f = frame[order]
+    first = np.ones(len(f), bool)
+    first[1:] = f[1:] != f[:-1]
+    best[f[first]] = rows[order[first]]
+    return best, lens

@@ -24,6 +24,7 @@ import numpy as np
 from core.far.chain import locate_lines
 from core.far.linecam import OK, LineRig
 from core.geometry.attitude import Attitude, Pose
+from devices.base import strongest_peaks
 
 #: units of the live result groups ``results/far_points`` and ``results/near_pose`` (beyond
 #: the session layer's defaults)
@@ -99,7 +100,7 @@ class FarPipeline:
             # boards in peak mode send their own peaks (u, amplitude): the strongest one
             own = [i for i, f in enumerate(frames) if f is not None and f.kind == "peaks"
                    and len(f.data)]
-            peaks[n] = (own, [frames[i].data[np.argmax(frames[i].data[:, 1]), 0] for i in own])
+            peaks[n] = (own, strongest_peaks([frames[i].data for i in own])[0][:, 0])
         _, loc = locate_lines(self.rig, lines, len(sets), self.estimator, self.min_snr, peaks)
         led = np.full(len(sets), -1)
         for i, s in enumerate(sets):

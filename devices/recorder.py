@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from devices.base import Frame
+from devices.base import Frame, strongest_peaks
 
 _UNITS = {"width": "px", "n_peaks": "1", "strobe": "1", "image": "DN"}
 
@@ -106,12 +106,8 @@ class SessionSink:
                     "signal": np.stack([f.data for f in fs])}
             group = f"line_{name}"
         elif kind == "peaks":
-            best = np.full((len(frames), 3), np.nan)
-            npk = np.zeros(len(frames), np.int32)
-            for i, f in enumerate(frames):
-                if len(f.data):
-                    best[i] = f.data[np.argmax(f.data[:, 1])]
-                    npk[i] = len(f.data)
+            best, npk = strongest_peaks([f.data for f in frames])
+            npk = npk.astype(np.int32)
             cols = {"t": [f.t_device for f in frames], "host_time": [f.t_host for f in frames],
                     "frame": np.array([f.counter for f in frames], np.int64),
                     "u": best[:, 0], "amplitude": best[:, 1], "width": best[:, 2],
