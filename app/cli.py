@@ -8,6 +8,7 @@ Importing this module loads no Qt: ``gui`` imports :mod:`app.main` only when it 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from typing import Sequence
 
@@ -37,6 +38,11 @@ COMMANDS: tuple[Command, ...] = (
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``posemeter`` with every command; returns the exit code."""
+    if "POSEMETER_ACQUISITION_WORKER" in os.environ:     # a bundle's acquisition worker
+        from app.worker import run_from_environment
+        code = run_from_environment()
+        if code is not None:
+            return code
     return core_main(argv, COMMANDS)
 
 

@@ -70,9 +70,17 @@ class MainWindow(QMainWindow):
         if worker is None:
             worker = os.environ.get("POSEMETER_GUI_INPROCESS", "") in ("", "0")
         self.worker = bool(worker)
+        self.worker_note: str | None = None
         if self.worker:         # acquisition and measurement in their own process
-            from app.worker import WorkerAcquisition
+            from app.worker import WorkerAcquisition, WorkerError
             self.acq = WorkerAcquisition(rig, self.bridge.post, worker_options)
+            try:
+                self.acq.open()
+            except WorkerError as exc:
+                # no worker on this installation: the acquisition in this process (it
+                # works, at the cost of the display's share of the CPU); said in Events
+                self.worker, self.worker_note = False, f"{exc}; acquiring in the GUI process"
+                self.acq = Acquisition(rig, self.bridge.post)
         else:
             self.acq = Acquisition(rig, self.bridge.post)
         self.worker_fault: str | None = None
@@ -127,6 +135,8 @@ class MainWindow(QMainWindow):
         self.events.setFont(mono)
         self.tabs.addTab(self.events, "Events")
         self.n_events = 0
+        if self.worker_note:
+            self._log_line(time.time(), "app", "warning", self.worker_note)
         self.bridge.on("event", self._on_event, self)
         self.bridge.on("worker", self._on_worker, self)
         self.tabs.currentChanged.connect(self._view_changed)

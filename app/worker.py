@@ -55,6 +55,8 @@ from typing import Any, Callable
 
 import numpy as np
 
+#: set (to the JSON of the worker's arguments) in a bundle's worker process
+WORKER_ENV = "POSEMETER_ACQUISITION_WORKER"
 SEND_S = 0.010          # worker → GUI batch period
 DISPLAY_HZ = 30         # display frames (line, image) per device at most
 STATS_S = 0.5           # counters
@@ -273,11 +275,17 @@ class _Proc:
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join([root] + [p for p in env.get(
             "PYTHONPATH", "").split(os.pathsep) if p])
+        argv = [str(b.fileno()), json.dumps({"rig": rig, "options": options})]
+        if getattr(sys, "frozen", False):
+            # a bundle (PyInstaller): the executable is the posemeter command, which
+            # runs the worker when it finds this variable (app.cli.main)
+            cmd = [sys.executable]
+            env[WORKER_ENV] = json.dumps(argv)
+        else:
+            cmd = [sys.executable, "-m", "app.worker", *argv]
         try:
-            popen = subprocess.Popen(
-                [sys.executable, "-m", "app.worker", str(b.fileno()),
-                 json.dumps({"rig": rig, "options": options})],
-                pass_fds=(b.fileno(),), env=env, stdin=subprocess.DEVNULL)
+            popen = subprocess.Popen(cmd, pass_fds=(b.fileno(),), env=env,
+                                     stdin=subprocess.DEVNULL)
         finally:
             b.close()                 # the child's end: its death must end our recv
         return cls(popen), Connection(a.detach())
@@ -302,6 +310,15 @@ class _Proc:
     def terminate(self) -> None:
         if self.is_alive():
             self.popen.terminate()
+
+
+def run_from_environment() -> int | None:
+    """In a process started as the worker of a bundle (:data:`WORKER_ENV` set): run it
+    and return its exit code; else None."""
+    arg = os.environ.pop(WORKER_ENV, None)
+    if arg is None:
+        return None
+    return _child_main(json.loads(arg))
 
 
 def _child_main(argv: list[str]) -> int:
@@ -437,7 +454,10 @@ class WorkerAcquisition:
     def open(self) -> "WorkerAcquisition":
         if self.alive:
             return self
-        self.proc, parent = _Proc.spawn(self.rig_arg, self.options)
+        try:
+            self.proc, parent = _Proc.spawn(self.rig_arg, self.options)
+        except OSError as exc:
+            raise WorkerError(f"the acquisition worker cannot be started ({exc})") from None
         self.conn = parent
         self.fault = None
         self._closing = False

@@ -130,3 +130,49 @@ def test_reduced_rate_rig_skips_nothing(qtbot, tmp_path):
         assert np.median(a) < 1.0 and np.percentile(a, 90) < 3.0, np.percentile(a, [50, 90])
     finally:
         w.close()
+
+
+def test_worker_of_a_bundle_runs_through_the_posemeter_command(tmp_path, monkeypatch):
+    """In a PyInstaller bundle ``sys.executable`` is the posemeter command itself: the
+    worker is started as that command with POSEMETER_ACQUISITION_WORKER set."""
+    import stat
+    import sys
+
+    from app.worker import WorkerAcquisition
+    exe = tmp_path / "posemeter"
+    exe.write_text(f"#!/bin/sh\nexec {sys.executable} -m app.cli \"$@\"\n")
+    exe.chmod(exe.stat().st_mode | stat.S_IEXEC)
+    monkeypatch.setattr(sys, "frozen", True, raising=False)
+    monkeypatch.setattr(sys, "executable", str(exe))
+    got = []
+    acq = WorkerAcquisition(None, lambda kind, payload, **kw: got.append(kind))
+    try:
+        acq.open()
+        acq.start()
+        end = time.time() + 30
+        while time.time() < end and "sample" not in got:
+            time.sleep(0.1)
+        assert "sample" in got and acq.alive
+    finally:
+        acq.close()
+    assert not acq.alive
+
+
+def test_no_worker_means_the_acquisition_in_the_gui_process(qtbot, monkeypatch):
+    from app import worker as worker_mod
+    from app.acquisition import Acquisition
+
+    def fail(*a, **k):
+        raise OSError("cannot start processes here")
+
+    monkeypatch.setattr(worker_mod._Proc, "spawn", classmethod(lambda cls, *a: fail()))
+    monkeypatch.setattr(worker_mod, "READY_TIMEOUT_S", 5.0)
+    w = MainWindow(worker=True)
+    qtbot.addWidget(w)
+    try:
+        assert isinstance(w.acq, Acquisition) and not w.worker
+        assert "acquiring in the GUI process" in w.events.toPlainText()
+        w.start()
+        qtbot.waitUntil(lambda: w.dashboard.samples > 0, timeout=20000)
+    finally:
+        w.close()
