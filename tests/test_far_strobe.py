@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 from core.far.strobe import DEFAULT_PATTERN, estimate_offset, identify
@@ -160,6 +160,9 @@ def test_a_slip_hidden_by_an_occlusion_is_caught_by_the_led_tracks():
 @given(st.integers(0, P - 1), st.lists(st.tuples(st.integers(20, 380), st.integers(1, P - 1)),
                                        max_size=2),
        st.integers(0, 3), st.integers(0, 399), st.integers(5, 120))
+# LED 3 occluded over 13 cycles, the slip on the frame before it reappears: the wrong
+# label's predecessor on LED 3's track is 65 frames back, too far for the motion test
+@example(0, [(73, 4)], 3, 9, 65)
 def test_never_a_wrong_label_with_tracks_even_when_slips_hide_behind_occlusions(
         offset, slips, occ_led, occ_start, occ_len):
     F = 400

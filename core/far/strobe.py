@@ -20,7 +20,9 @@ While an LED is occluded, a slip that moves the dark slot onto that LED's slot
 cannot be seen from timing alone.  Given the peak positions ``u``, each LED's
 track must also be continuous: a label whose image jumps by a sizeable fraction of
 the ring's image is such a slip; labels are dropped from the last complete double
-cycle before the jump until the next one.  The same check catches a one-frame
+cycle before the jump until the next one; after a long occlusion (the LED's own
+motion unknown) a label whose image sits on another LED's track at that moment is
+such a slip too.  The same check catches a one-frame
 glitch that misses the dark slot.  ``docs/far_segment.md`` discusses the cases.
 """
 
@@ -113,8 +115,17 @@ def _first_jump(c, led, u, P, jump_fraction) -> int | None:
         jump = np.abs(np.diff(u[idx]))
         motion = np.median(jump[close]) if close.any() else 0.0
         scale = np.maximum(spread[idx[1:]], spread[idx[:-1]])
-        bad = np.flatnonzero(close & (scale > 0) & (jump > jump_fraction * scale)
-                             & (jump > 4.0 * motion))
+        big = (scale > 0) & (jump > jump_fraction * scale) & (jump > 4.0 * motion)
+        bad = close & big
+        # across a long gap (the LED occluded) the track's own motion is unknown, but a
+        # label whose u sits on another LED's track of the same moment is that LED
+        for i in np.flatnonzero(~close & big):
+            j = idx[i + 1]
+            near = lab[(led[lab] != k) & (np.abs(c[lab] - c[j]) <= 2 * P) & (lab != j)]
+            tol = 0.5 * jump_fraction * scale[i] + 4.0 * motion
+            if near.size and np.any(np.abs(u[near] - u[j]) <= tol):
+                bad[i] = True
+        bad = np.flatnonzero(bad)
         if bad.size:
             j = int(idx[bad[0] + 1])
             first_bad = j if first_bad is None else min(first_bad, j)
