@@ -46,6 +46,8 @@ class Aligner:
         self._newest = None
         self._latest: dict[str, int] = {}
         self._emitted: dict[str, int] = {}           # newest counter emitted, per device
+        self._ordered = True                         # pending slots made in counter order
+        self._max_key = -1
         self.stats: collections.Counter[str] = collections.Counter()
 
     def feed(self, frames: Iterable[Frame]) -> list[AlignedSet]:
@@ -63,6 +65,10 @@ class Aligner:
                     self.stats["late_frames"] += 1       # its set was already emitted
                     continue
                 slot = self._pending[f.counter] = {}
+                if f.counter < self._max_key:       # a slot older than one pending
+                    self._ordered = False
+                else:
+                    self._max_key = f.counter
             slot[f.device] = f
             self._latest[f.device] = f.counter
             if self._newest is None or f.t_device > self._newest:
@@ -76,12 +82,33 @@ class Aligner:
         """Emit, incomplete, the sets that can no longer complete: every sync device has
         moved past them (a device's frames come in counter order), or they are
         ``window_s`` older (device time) than the newest frame (a device went silent)."""
-        if not self._pending or self._newest is None:
+        if not self._pending:
+            self._ordered, self._max_key = True, -1
+            return []
+        if self._newest is None:
             return []
         limit = self._newest - self.window_s
         passed = min(self._latest.get(n, -1) for n in self.sync)
-        old = sorted(k for k, slot in self._pending.items()
-                     if k < passed or next(iter(slot.values())).t_device <= limit)
+        if self._ordered:
+            # slots were created in counter order: the ones to expire are a prefix (the
+            # usual case, no scan of every pending slot per dispatch)
+            old = []
+            for k, slot in self._pending.items():
+                if k < passed or next(iter(slot.values())).t_device <= limit:
+                    old.append(k)
+                else:
+                    break
+        else:
+            old, last, ordered = [], -1, True
+            for k, slot in self._pending.items():
+                if k < passed or next(iter(slot.values())).t_device <= limit:
+                    old.append(k)
+                if k < last:
+                    ordered = False
+                last = max(last, k)
+            old.sort()
+            if ordered:                     # in order again: the prefix scan from now on
+                self._ordered, self._max_key = True, last
         return [self._make(c, self._pending.pop(c), False) for c in old]
 
     def flush(self) -> list[AlignedSet]:
@@ -95,14 +122,30 @@ class Aligner:
         self.stats["complete_sets" if complete else "incomplete_sets"] += 1
         t = sum(f.t_device for f in slot.values()) / len(slot)
         near, dts = {}, {}
+        tol = self.tol
         for name, dq in self._recent.items():
+            n = len(dq)
+            # a device's frames come in time order: bisect for the first frame at or
+            # after t; the nearest is it or the one before (a tie goes to the later).
+            # O(log history) per set: the sets can lag the nearest devices' newest
+            # frames by a whole history when the dispatcher is behind.
+            if not n or dq[0].t_device - t > tol or t - dq[-1].t_device > tol:
+                continue
+            lo, hi = 0, n
+            while lo < hi:
+                mid = (lo + hi) // 2
+                if dq[mid].t_device < t:
+                    lo = mid + 1
+                else:
+                    hi = mid
             best = None
-            for g in reversed(dq):
+            if lo < n:
+                best = (dq[lo], dq[lo].t_device - t)
+            if lo > 0:
+                g = dq[lo - 1]
                 d = g.t_device - t
-                if best is None or abs(d) < abs(best[1]):
+                if best is None or -d < best[1]:
                     best = (g, d)
-                if d < -self.tol:
-                    break
-            if best is not None and abs(best[1]) <= self.tol:
+            if best is not None and abs(best[1]) <= tol:
                 near[name], dts[name] = best
         return AlignedSet(counter, t, dict(slot), near, dts, complete)
