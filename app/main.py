@@ -70,12 +70,21 @@ class MainWindow(QMainWindow):
         if worker is None:
             worker = os.environ.get("POSEMETER_GUI_INPROCESS", "") in ("", "0")
         self.worker = bool(worker)
+        self.worker_note: str | None = None
         if self.worker:         # acquisition and measurement in their own process
-            from app.worker import WorkerAcquisition
+            from app.worker import WorkerAcquisition, WorkerError
             self.acq = WorkerAcquisition(rig, self.bridge.post, worker_options)
+            try:
+                self.acq.open()
+            except WorkerError as exc:
+                # no worker on this installation: the acquisition in this process (it
+                # works, at the cost of the display's share of the CPU); said in Events
+                self.worker, self.worker_note = False, f"{exc}; acquiring in the GUI process"
+                self.acq = Acquisition(rig, self.bridge.post)
         else:
             self.acq = Acquisition(rig, self.bridge.post)
         self.worker_fault: str | None = None
+        self.watched: set[str] = set()
         self.last_recording: str | None = None
         self.setWindowTitle(f"posemeter — {self.acq.cfg.name}")
         self.resize(1400, 900)
@@ -126,6 +135,8 @@ class MainWindow(QMainWindow):
         self.events.setFont(mono)
         self.tabs.addTab(self.events, "Events")
         self.n_events = 0
+        if self.worker_note:
+            self._log_line(time.time(), "app", "warning", self.worker_note)
         self.bridge.on("event", self._on_event, self)
         self.bridge.on("worker", self._on_worker, self)
         self.tabs.currentChanged.connect(self._view_changed)
@@ -213,11 +224,20 @@ class MainWindow(QMainWindow):
 
     # ------------------------------------------------------------------ actions
     def _view_changed(self, *_a) -> None:
-        """Tell the acquisition which device's display frames the window shows."""
+        """Tell the acquisition which devices' display frames the window needs: the
+        device panel on screen, and any device a widget asked for (:meth:`watch_device`)."""
         w = self.device_tabs.currentWidget()
-        shown = [w.name] if (w is not None and self.tabs.currentWidget() is self.device_tabs
-                             and hasattr(w, "name")) else []
-        self.acq.set_view(shown)
+        shown = {w.name} if (w is not None and self.tabs.currentWidget() is self.device_tabs
+                             and hasattr(w, "name")) else set()
+        self.acq.set_view(sorted(shown | self.watched))
+
+    def watch_device(self, name: str, on: bool = True) -> None:
+        """Have the display frames (newest line / image) of device ``name`` delivered
+        through the bridge while its panel is not on screen (e.g. a wizard grabbing a
+        wall image).  With the worker process, only watched or shown devices' frames
+        cross to the GUI process."""
+        (self.watched.add if on else self.watched.discard)(name)
+        self._view_changed()
 
     def _on_worker(self, d: dict) -> None:
         """The acquisition worker died: say so, keep the window usable (Start restarts)."""
