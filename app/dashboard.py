@@ -226,6 +226,7 @@ class Dashboard(QWidget):
         lay.addLayout(grid, 1)
         lay.addWidget(self.table)
         lay.addLayout(stats_bar)
+        self._update_table()                 # "0" and "—" before the first sample
 
     # ------------------------------------------------------------------ data in (GUI thread)
     def _time_tooltip(self, w: pg.PlotWidget) -> None:

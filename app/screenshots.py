@@ -1,9 +1,10 @@
 """Screenshots of the application for docs/app.md: ``python -m app.screenshots DIR``.
 
 Runs the window offscreen on the simulated rigs (far: ``resources/rig_simulated.json``;
-near: ``resources/app_rig_near.json``), the wizard on a simulated wall with clicks at the
-true feature positions, and the report page on the session recorded meanwhile; writes
-``app_*.png`` into DIR.
+near: ``resources/app_rig_near.json``; the far dashboard also at 1024×640), the wizard on a
+simulated wall with clicks near the true feature positions (and one refused click on blank
+wall), and the report page on the session recorded meanwhile; writes ``app_*.png`` into
+DIR.
 """
 
 from __future__ import annotations
@@ -51,6 +52,10 @@ def main(out: str) -> int:
     w.start()
     _spin(app, 8)
     _save(w, out_dir / "app_dashboard_far.png")
+    w.resize(1024, 640)
+    _spin(app, 3)
+    _save(w, out_dir / "app_dashboard_1024.png")
+    w.resize(1400, 860)
     w.tabs.setCurrentWidget(w.device_tabs)
     w.device_tabs.setCurrentWidget(w.panels["1L"])
     _spin(app, 1)
@@ -79,10 +84,17 @@ def main(out: str) -> int:
 
     wiz = w.wizard
     w.tabs.setCurrentWidget(wiz)
+    wiz.confirm = lambda *a: True
     wiz.load_simulated(0)
+    wiz.go(1)
     _spin(app, 0.5)
     wall = wiz.sim_wall
-    for u, v in wall.camera.project(wall.feature_xy_true):
+    for u, v in wall.camera.project(wall.feature_xy_true)[:4]:
+        wiz.place(u + 1.3, v - 0.8)
+    wiz.place(1017.56, 166.81)                   # blank wall: refused, says why
+    _spin(app, 0.5)
+    _save(w, out_dir / "app_wizard_refused.png")
+    for u, v in wall.camera.project(wall.feature_xy_true)[4:]:
         wiz.place(u + 1.3, v - 0.8)              # an operator's click, a pixel or so off
     wiz.calibrate()
     _spin(app, 6)

@@ -119,6 +119,7 @@ class _Text(QPlainTextEdit):
         mono.setStyleHint(QFont.Monospace)
         self.setFont(mono)
         self.setMinimumHeight(60)
+        self.setLineWrapMode(QPlainTextEdit.NoWrap)     # the model table stays a table
 
     def text(self) -> str:
         return self.toPlainText()
@@ -537,12 +538,14 @@ class WallCalibrationWizard(QWidget):
         n = int(m.placed.sum()) if len(m.ids) else 0
         if n == 0 and not m.collinear:
             return True
+        res = " and the calibration made from them" if m.result is not None else ""
         return self.confirm("Discard the points placed?",
-                            f"{what} discards {n} placed feature(s) and "
-                            f"{len(m.collinear)} collinear point(s). Continue?")
+                            f"{what} discards {n} placed feature(s), "
+                            f"{len(m.collinear)} collinear point(s){res}. Continue?")
 
     def _ask(self, title: str, text: str) -> bool:
-        return QMessageBox.question(self, title, text) == QMessageBox.Yes
+        return QMessageBox.question(self, title, text, QMessageBox.Yes | QMessageBox.No,
+                                    QMessageBox.No) == QMessageBox.Yes   # Enter keeps
 
     def set_image(self, img: np.ndarray, source: str, path: str | None = None) -> None:
         img = np.asarray(img)
@@ -839,7 +842,7 @@ class WallCalibrationWizard(QWidget):
         self._finish(False)
         self._reset_results()
         msg = self.model.fail(msg)
-        self.summary.setText(f"calibration failed: {msg}")
+        self.summary.setText(f"calibration failed: {msg}".replace(" — look at ", "\nlook at "))
         self.summary.setStyleSheet(f"color: {RED}")
         self._say(f"Calibration failed: {msg}")
         self.refresh()

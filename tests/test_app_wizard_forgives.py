@@ -114,6 +114,7 @@ def test_rendering_the_wall_again_asks_and_a_no_keeps_everything(wizard, qtbot):
     w.confirm = Asked(False)
     assert not w.load_simulated(0)
     assert w.confirm.questions and "9 placed feature" in w.confirm.questions[0][1]
+    assert "and the calibration made from them" in w.confirm.questions[0][1]
     assert w.model.placed.sum() == 9 and w.model.result_valid
     w.confirm = Asked(True)
     assert w.load_simulated(1)
