@@ -79,10 +79,15 @@ class RingBuffer:
 
 
 def break_gaps(rows: np.ndarray, gap_s: float, tcol: int = 0) -> np.ndarray:
-    """``rows`` (sorted by column ``tcol``) with a row of NaN values (time kept, so the
-    time column stays sorted) after every step in time larger than ``gap_s``."""
+    """``rows`` in time order (column ``tcol``; a stable sort when they are not: the two
+    segments' pipelines deliver with different delays, so a ring can hold a later far
+    sample before an earlier near one, and a curve drawn in arrival order ran back across
+    the plot) with a row of NaN values (time kept, so the time column stays sorted) after
+    every step in time larger than ``gap_s``."""
     if len(rows) < 2:
         return rows
+    if np.any(np.diff(rows[:, tcol]) < 0):
+        rows = rows[np.argsort(rows[:, tcol], kind="stable")]
     jump = np.flatnonzero(np.diff(rows[:, tcol]) > gap_s) + 1
     if not len(jump):
         return rows

@@ -105,6 +105,20 @@ def test_no_line_across_a_gap(dash):
     assert d.c_att[0].opts["connect"] == "finite"
 
 
+def test_samples_arriving_out_of_time_order_do_not_draw_back(dash):
+    """Seen in the 10-minute run: the far pipeline delivered 40–78 s before the near one
+    delivered 40–52 s, and the position curve ran back from 78 s to 40 s across the plot."""
+    d = dash
+    d.add_sample(_far(T0 + np.arange(12) * 0.5))              # 0 … 5.5 s
+    d.add_sample(_near(T0 + 2.0 + np.arange(6) * 0.25))       # 2 … 3.25 s, arriving later
+    d.refresh()
+    x = d.c_pos[0].xData
+    assert len(x) >= 18 and np.all(np.diff(x) >= 0)           # drawn in time order
+    y = d.c_pos[0].yData
+    ok = np.isfinite(y)
+    assert np.all(np.diff(x[ok]) <= 1.0)                      # no segment longer than GAP_S
+
+
 def test_break_gaps_keeps_time_sorted():
     r = np.column_stack([[0, 1, 5, 6, 20.0], [1, 2, 3, 4, 5.0]])
     b = break_gaps(r, 2.0)
