@@ -96,9 +96,11 @@ def installed(tmp_path_factory) -> dict[str, Path]:
     venv = tmp / "venv"
     subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True)
     py = venv / "bin" / "python"
+    # without PYTHONPATH: a source tree on it that holds posemeter.egg-info (left by an
+    # in-tree `pip install .`) makes pip take the wheel as installed and skip it
     r = subprocess.run([sys.executable, "-m", "pip", "--python", str(py), "install", "-q",
                         "--no-deps", "--no-index", str(wheel)],
-                       capture_output=True, text=True, timeout=300)
+                       capture_output=True, text=True, timeout=300, env=_clean_env())
     assert r.returncode == 0, r.stderr[-3000:]
     purelib = subprocess.run([str(py), "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"],
                              capture_output=True, text=True, check=True).stdout.strip()
