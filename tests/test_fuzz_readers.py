@@ -403,3 +403,70 @@ def test_signals_h5_mutated(far, capfd, data):
     if kind == "as_float":      # the same numbers in another type: the same peaks
         assert outcome == "same", err
 
+
+
+# --------------------------------------------------------------------------- session records
+
+
+@pytest.fixture(scope="module")
+def beams_session(tmp_path_factory):
+    """A simulated System A session and the report of it."""
+    d = tmp_path_factory.mktemp("beams")
+    assert main(["simulate", "beams", "-o", str(d)]) == 0
+    return d / "session.h5"
+
+
+SESSION_RECORDS = ("calibrations/wall1", "calibrations/wall2", "config", "statistics")
+
+
+@settings(FUZZ, max_examples=max(FUZZ.max_examples // 3, 10))
+@given(data=st.data())
+def test_session_records_mutated(beams_session, capfd, data, tmp_path_factory):
+    """A session's JSON records (calibrations, config, statistics) mutated in place:
+    ``report`` gives its report or one error line naming the session — never a
+    traceback or a library's warning, nothing written; an unknown key changes nothing."""
+    record = data.draw(st.sampled_from(SESSION_RECORDS))
+    with h5py.File(beams_session, "r") as f:
+        text = f["entry/" + record][()].decode()
+    mutated, neutral = data.draw(mutated_json(text))
+    d = tmp_path_factory.mktemp("rec")
+    p = d / "s.h5"
+    p.write_bytes(beams_session.read_bytes())
+    with h5py.File(p, "a") as f:
+        f["entry/" + record][()] = mutated          # in place: the records keep their order
+    capfd.readouterr()
+    import warnings
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        code = main(["report", str(p)])
+    out, err = capfd.readouterr()
+    err = [ln for ln in err.splitlines() if ln.strip()]
+    assert not caught, [str(w.message) for w in caught]
+    assert all(ln.startswith("posemeter: ") for ln in err), err
+    if code == 0:
+        base = _report(beams_session, capfd)
+        same = _strip_path(out, p) == _strip_path(base, beams_session)
+        # a value the report only displays (sigma_px: null) may show differently
+        event("report, same" if same else "report, different")
+        if neutral:
+            assert same
+    else:
+        event("error")
+        assert code == 2, (code, err)
+        assert len(err) == 1 and err[0].startswith(f"posemeter: error: {p}"), err
+    assert sorted(x.name for x in d.iterdir()) == ["s.h5"]
+
+
+_REPORTS: dict = {}
+
+
+def _report(path, capfd) -> str:
+    if path not in _REPORTS:
+        capfd.readouterr()
+        assert main(["report", str(path)]) == 0
+        _REPORTS[path] = capfd.readouterr().out
+    return _REPORTS[path]
+
+
+def _strip_path(text: str, path) -> str:
+    return text.replace(str(path), "SESSION")
