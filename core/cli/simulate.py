@@ -120,6 +120,13 @@ def _segmented_options(p: argparse.ArgumentParser) -> None:
                    help=f"area-camera centroid noise 1σ in px (default {DEFAULT_SIGMA})")
     p.add_argument("--line-sigma", type=at.nonnegative_float, default=0.1, metavar="PX",
                    help="line-camera peak noise 1σ in px (default 0.1)")
+    p.add_argument("--survey-frame", action="store_true",
+                   help="survey the far segment in a frame rotated and shifted from the area "
+                        "camera's (writes survey_to_camera_true.json instead of "
+                        "survey_to_camera.json; estimate it with 'calibrate frames')")
+    p.add_argument("--recorded", action="store_true",
+                   help="what hardware records: rings really switched (dark frames), inner "
+                        "ring unseen beyond 8 m, dropped frames and missed peaks")
 
 
 def _segmented(args):
@@ -128,7 +135,8 @@ def _segmented(args):
     _non_negative(args, "sigma")
     _non_negative(args, "line_sigma")
     return simulate_segmented(args.seed, duration_s=args.duration, centroid_sigma_px=args.sigma,
-                              line_sigma_px=args.line_sigma)
+                              line_sigma_px=args.line_sigma, survey_frame=args.survey_frame,
+                              recorded=args.recorded)
 
 
 #: the simulated rigs, in the order of ``posemeter simulate --help``
