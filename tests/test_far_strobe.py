@@ -163,6 +163,7 @@ def test_a_slip_hidden_by_an_occlusion_is_caught_by_the_led_tracks():
 # LED 3 occluded over 13 cycles, the slip on the frame before it reappears: the wrong
 # label's predecessor on LED 3's track is 65 frames back, too far for the motion test
 @example(0, [(73, 4)], 3, 9, 65)
+@example(1, [(20, 4)], 0, 0, 16)
 def test_never_a_wrong_label_with_tracks_even_when_slips_hide_behind_occlusions(
         offset, slips, occ_led, occ_start, occ_len):
     F = 400
@@ -200,6 +201,10 @@ def test_tracks_of_a_camera_group():
 @given(st.integers(0, P - 1), st.lists(st.tuples(st.integers(20, 380), st.integers(1, P - 1)),
                                        max_size=2),
        st.integers(0, 3), st.integers(0, 399), st.integers(5, 120))
+# LED 2 dark until 41 and a slip by 2 at 43: [39, 49) looks like a complete double
+# cycle (one unlit frame per half, same place) and locks a wrong phase before the slip
+@example(0, [(20, 1), (43, 2)], 2, 0, 41)
+@example(0, [(35, 1), (168, 2)], 2, 46, 120)
 def test_never_a_wrong_label_with_a_camera_group(offset, slips, occ_led, occ_start, occ_len):
     F = 400
     c, lit, truth = sequence(F, offset, sorted(slips), [(occ_led, occ_start, occ_start + occ_len)])

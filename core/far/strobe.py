@@ -97,8 +97,12 @@ def identify(counter, lit, pattern=DEFAULT_PATTERN, offset: int | None = None,
                              window_cycles, jump_fraction)
 
 
-def _first_jump(c, led, u, P, jump_fraction) -> int | None:
-    """First frame where some LED's ``u`` track (one camera) jumps, or None."""
+def _first_jump(c, led, u, P, jump_fraction) -> tuple[int, int] | None:
+    """``(frame, unsafe_from)`` of the first jump of some LED's ``u`` track (one
+    camera), or None.  Between two close samples either one may carry the wrong
+    label (a lock fooled by a slip next to an occlusion labels the *earlier* one
+    wrongly), so labels are unsafe from the earlier; across a long gap the later one
+    is the suspect."""
     lab = np.flatnonzero((led >= 0) & np.isfinite(u))
     if lab.size < 2:
         return None
@@ -127,8 +131,9 @@ def _first_jump(c, led, u, P, jump_fraction) -> int | None:
                 bad[i] = True
         bad = np.flatnonzero(bad)
         if bad.size:
-            j = int(idx[bad[0] + 1])
-            first_bad = j if first_bad is None else min(first_bad, j)
+            i = int(bad[0])
+            hit = (int(idx[i + 1]), int(idx[i] if close[i] else idx[i + 1]))
+            first_bad = hit if first_bad is None else min(first_bad, hit)
     return first_bad
 
 
@@ -139,14 +144,15 @@ def _check_continuity(c, lit, u, p, res, window_cycles, jump_fraction) -> Strobe
     cols = u.reshape(len(c), -1)
     jumps = [_first_jump(c, led, cols[:, k], P, jump_fraction) for k in range(cols.shape[1])]
     jumps = [j for j in jumps if j is not None]
-    first_bad = min(jumps) if jumps else None
-    if first_bad is None:
+    if not jumps:
         return res
-    # the slip happened after the last complete cycle (every LED lit: the only
-    # unlit slot is the dark one, so the phase was unambiguous); labels since then
-    # are unsafe
+    first_bad = min(j[0] for j in jumps)
+    unsafe = min(j[1] for j in jumps)
+    # the slip happened after the last complete cycle before the suspect label (a
+    # "complete" cycle can itself straddle a slip next to an occlusion, which is why
+    # the earlier label of a close pair counts as suspect); labels since then are unsafe
     full = _full_cycles(c, lit, P)
-    before = full[full + P <= first_bad]
+    before = full[full + P <= unsafe]
     start = int(before[-1]) + P if before.size else 0
     dark = int(np.flatnonzero(p == -1)[0])
     led = led.copy()
