@@ -62,6 +62,28 @@ class _Paced(Device):
             time.sleep(wait)
         return True
 
+    def _due_counters(self, timeout: float) -> range:
+        """The counters of the simulated frames due now (empty: none within ``timeout``).
+
+        Frame ``k`` of a simulated camera is exposed at ``epoch + k / fps``; ``self._next`` is
+        the first frame not delivered yet (set by the caller on the first read). Like a driver's
+        queue of capture buffers, a reader up to ``buffers`` frames late still gets every frame;
+        later than that, the oldest are lost (a counter gap). An injected drop skips frames.
+        """
+        fps = self.params["fps"]
+        now = time.time()
+        due = self.epoch + self._next / fps
+        if due - now > timeout:
+            time.sleep(max(0.0, timeout))
+            return range(0)
+        time.sleep(max(0.0, due - now))
+        k_now = int(np.floor((time.time() - self.epoch) * fps))
+        k = max(self._next, k_now - self.params["buffers"] + 1)
+        if self._faults:
+            k += self._faults.popleft()
+            self.stats["injected_drops"] += 1
+        return range(k, max(k, k_now) + 1)
+
     def close(self) -> None:
         """Close on purpose: frames until the next open were not asked for (not missing)."""
         super().close()
@@ -301,27 +323,14 @@ class SimAreaCamera(_Paced):
 
     def _read(self, timeout: float) -> list[Frame]:
         fps = self.params["fps"]
-        now = time.time()
-        k_now = int(np.floor((now - self.epoch) * fps))
         if self._next is None:
-            self._next = k_now + 1
-        due = self.epoch + self._next / fps
-        if due - now > timeout:
-            time.sleep(max(0.0, timeout))
-            return []
-        time.sleep(max(0.0, due - now))
-        k_now = int(np.floor((time.time() - self.epoch) * fps))
-        # like a driver's queue of capture buffers: a reader up to ``buffers`` frames late
-        # still gets every frame; later than that, the oldest are lost (a counter gap)
-        k = max(self._next, k_now - self.params["buffers"] + 1)
-        if self._faults:
-            k += self._faults.popleft()
-            self.stats["injected_drops"] += 1
+            self._next = int(np.floor((time.time() - self.epoch) * fps)) + 1
         out = []
-        for j in range(k, max(k, k_now) + 1):
+        for j in self._due_counters(timeout):
             t = self.epoch + j / fps
             img = self.render(t, j)
             self._count(j)
             out.append(Frame(self.name, j, time.time(), t, "image", img, {"sim": True}))
-        self._next = out[-1].counter + 1
+        if out:
+            self._next = out[-1].counter + 1
         return out

@@ -21,9 +21,9 @@ import time
 from typing import Any, Callable, Mapping
 
 from devices import protocol_linecam as P
-from devices.base import Device, DeviceError, Frame, State, counter_gap
+from devices.base import DeviceError, Frame, State, counter_gap
 from devices.params import Param
-from devices.transport import close_port, open_port, read_available, write_all
+from devices.transport import SerialDevice, close_port, read_available, write_all
 
 _PARAM_OPS = {"mode": P.OP_SET_MODE, "exposure_us": P.OP_SET_EXPOSURE,
               "line_rate_hz": P.OP_SET_LINE_RATE, "threshold": P.OP_SET_THRESHOLD}
@@ -77,7 +77,7 @@ class ClockMap:
             self._cur = d
 
 
-class LineBoard(Device):
+class LineBoard(SerialDevice):
     KIND = "linecam"
     PARAMS = (
         Param("url", "", "socket://127.0.0.1:5000", str,
@@ -96,10 +96,7 @@ class LineBoard(Device):
     )
 
     def __init__(self, name: str, port_factory: Callable[..., Any] | None = None, **params: Any):
-        super().__init__(name, **params)
-        self._port_factory = port_factory or (lambda: open_port(self.params["url"],
-                                                                self.params["baudrate"]))
-        self.port: Any = None
+        super().__init__(name, port_factory, **params)
         self.parser = P.FrameParser()
         self._seq = 0
         self._pending: dict[int, tuple[int, int, float]] = {}   # seq -> (opcode, arg, t sent)

@@ -3,8 +3,10 @@
 The driver opens the slave side of ``os.openpty`` like any serial port; with ``link_dir``
 the port's path is a symbolic link there (as ``/dev/serial/by-id`` links are), so the port
 can vanish (``unplug``: pty closed, link removed) and come back under the same name.
-A subclass implements ``_serve`` (its protocol, on the server thread) and takes the
-injected faults with :meth:`PtyTwin._take_faults`.
+A subclass implements ``_serve`` (its protocol, on the server thread): each turn it calls
+:meth:`PtyTwin._port_ready` (which takes the injected faults and unplugs and replugs the port),
+spoils its replies by the pending ``garbage`` and ``bad_checksum`` counts in its own protocol's
+way, and writes them with :meth:`PtyTwin._send`.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from __future__ import annotations
 import collections
 import os
 import threading
+import time
 import tty
 from collections import Counter
 from pathlib import Path
@@ -36,6 +39,11 @@ class PtyTwin:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.slave_name = ""
+        # the injected faults in force (read and decremented by the subclass's _serve)
+        self.silent_until = 0.0      # time.time() until which nothing is answered
+        self.down_until = 0.0        # time.time() at which an unplugged port comes back
+        self.garbage = 0             # bytes of line noise to put before the next reply
+        self.bad_checksum = 0        # replies still to send with a wrong checksum
 
     @property
     def path(self) -> str:
@@ -75,6 +83,50 @@ class PtyTwin:
 
     def _serve(self) -> None:
         raise NotImplementedError
+
+    def _port_ready(self) -> bool:
+        """Take the injected faults; False while the port is unplugged and on the turn it
+        comes back (the caller starts its next turn), True when the turn may serve."""
+        now = time.time()
+        for kind, n in self._take_faults():
+            if kind == "silent":
+                self.silent_until = now + n
+            elif kind == "garbage":
+                self.garbage += int(n)
+            elif kind == "checksum":
+                self.bad_checksum += int(n)
+            elif kind == "unplug":
+                self.stats["unplugged"] += 1
+                self._unplug_now()
+                self.down_until = now + n
+                self._on_unplug()
+        if self._master is None:
+            if now >= self.down_until:
+                self._plug()
+                self._on_plug()
+            else:
+                time.sleep(0.005)
+            return False
+        return True
+
+    def _on_plug(self) -> None:
+        """Called when an unplugged port comes back (a fresh parser, say)."""
+
+    def _on_unplug(self) -> None:
+        """Called when the port is unplugged (a power cycle)."""
+
+    def _silent(self) -> bool:
+        """Whether a reply now is swallowed (the ``silent`` fault); counts it as ignored."""
+        if time.time() < self.silent_until:
+            self.stats["ignored"] += 1
+            return True
+        return False
+
+    def _send(self, data: bytes) -> None:
+        try:
+            os.write(self._master, data)
+        except OSError:
+            self.stats["write_errors"] += 1
 
     # ------------------------------------------------------------------ the pty
     def _plug(self) -> None:

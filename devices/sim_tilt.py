@@ -48,8 +48,6 @@ class FakeInclinometer(PtyTwin):
         self.stream_hz = stream_hz
         self.rng = np.random.default_rng(seed + 77)
         self.zero_deg = np.zeros(2)
-        self._silent_until = 0.0
-        self._down_until = 0.0
 
     def angles_deg(self, t: float) -> np.ndarray:
         """What the sensor reads at time ``t`` (s since the epoch), in degrees."""
@@ -58,31 +56,11 @@ class FakeInclinometer(PtyTwin):
 
     # ------------------------------------------------------------------ serving
     def _serve(self) -> None:
-        binp = T.BinParser()
-        buf = bytearray()
+        self._binp = T.BinParser()
+        self._buf = bytearray()
         next_line = time.monotonic()
-        pending_garbage = 0
-        bad_checksum = 0
         while not self._stop.is_set():
-            now = time.time()
-            for kind, n in self._take_faults():
-                if kind == "silent":
-                    self._silent_until = now + n
-                elif kind == "garbage":
-                    pending_garbage += int(n)
-                elif kind == "checksum":
-                    bad_checksum += int(n)
-                elif kind == "unplug":
-                    self.stats["unplugged"] += 1
-                    self._unplug_now()
-                    self._down_until = now + n
-            if self._master is None:
-                if now >= self._down_until:
-                    self._plug()
-                    binp = T.BinParser()
-                    buf.clear()
-                else:
-                    time.sleep(0.005)
+            if not self._port_ready():
                 continue
             wait = 0.02
             if self.stream_hz > 0:
@@ -95,15 +73,15 @@ class FakeInclinometer(PtyTwin):
                 except OSError:
                     data = b""
                 if self.protocol == "bin68":
-                    for addr, cmd, payload in binp.feed(data):
+                    for addr, cmd, payload in self._binp.feed(data):
                         if addr != self.address:
                             continue
                         replies.append(self._answer_bin(cmd, payload, time.time()))
                 else:
-                    buf += data
-                    while b"\n" in buf:
-                        line, _, rest = bytes(buf).partition(b"\n")
-                        buf = bytearray(rest)
+                    self._buf += data
+                    while b"\n" in self._buf:
+                        line, _, rest = bytes(self._buf).partition(b"\n")
+                        self._buf = bytearray(rest)
                         if line.strip() == T.ASCII_QUERY.strip():
                             a = self.angles_deg(time.time())
                             replies.append(T.format_ascii(a[0], a[1]))
@@ -114,27 +92,25 @@ class FakeInclinometer(PtyTwin):
                 a = self.angles_deg(time.time())
                 replies.append(T.format_ascii(a[0], a[1]))
             for rep in replies:
-                if not rep:
+                if not rep or self._silent():
                     continue
-                if time.time() < self._silent_until:
-                    self.stats["ignored"] += 1
-                    continue
-                if bad_checksum and self.protocol == "bin68" and rep[3] == 0x84:
-                    bad_checksum -= 1
+                if self.bad_checksum and self.protocol == "bin68" and rep[3] == 0x84:
+                    self.bad_checksum -= 1
                     rep = rep[:-1] + bytes([(rep[-1] + 1) & 0xFF])
                     self.stats["bad_checksum_sent"] += 1
                 else:
                     self.stats["answered"] += 1
-                if pending_garbage:
-                    g = self.rng.integers(0, 256, pending_garbage, dtype=np.uint8)
+                if self.garbage:
+                    g = self.rng.integers(0, 256, self.garbage, dtype=np.uint8)
                     g[(g == T.HEAD) | (g == 0x0A)] = 0x00   # spoils exactly one message
                     rep = g.tobytes() + rep
-                    self.stats["garbage_bytes"] += pending_garbage
-                    pending_garbage = 0
-                try:
-                    os.write(self._master, rep)
-                except OSError:
-                    self.stats["write_errors"] += 1
+                    self.stats["garbage_bytes"] += self.garbage
+                    self.garbage = 0
+                self._send(rep)
+
+    def _on_plug(self) -> None:
+        self._binp = T.BinParser()
+        self._buf = bytearray()
 
     def _answer_bin(self, cmd: int, payload: bytes, now: float) -> bytes:
         if cmd == T.CMD_READ_XY:

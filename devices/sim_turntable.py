@@ -85,30 +85,10 @@ class FakeTurntable(PtyTwin):
         return P.error_reply(P.ERR_UNKNOWN, "unknown command")
 
     def _serve(self) -> None:
-        parser = P.Parser()
-        silent_until = down_until = 0.0
-        garbage = bad = 0
+        self._parser = P.Parser()
         self._k_next = 0
         while not self._stop.is_set():
-            now = time.time()
-            for kind, n in self._take_faults():
-                if kind == "silent":
-                    silent_until = now + n
-                elif kind == "garbage":
-                    garbage += int(n)
-                elif kind == "checksum":
-                    bad += int(n)
-                elif kind == "unplug":
-                    self.stats["unplugged"] += 1
-                    self._unplug_now()
-                    down_until = now + n
-                    self.rate = 0                 # a power cycle: streaming stops
-            if self._master is None:
-                if now >= down_until:
-                    self._plug()
-                    parser = P.Parser()
-                else:
-                    time.sleep(0.005)
+            if not self._port_ready():
                 continue
             wait = 0.02
             if self.rate:
@@ -120,6 +100,7 @@ class FakeTurntable(PtyTwin):
                     data = os.read(self._master, 4096)
                 except OSError:
                     data = b""
+                parser = self._parser
                 for m in parser.feed(data):
                     replies.append(self._answer(m, time.time()))
                 if parser.stats["checksum_error"]:
@@ -136,25 +117,27 @@ class FakeTurntable(PtyTwin):
                     replies.append(self._reply(self.epoch + k / self.rate))
                 self._k_next = max(self._k_next, k_now + 1)
             for rep in replies:
-                if time.time() < silent_until:
-                    self.stats["ignored"] += 1
+                if self._silent():
                     if rep.startswith(b"$ANG"):
                         self.stats["ignored_angle_replies"] += 1
                     continue
-                if bad and rep.startswith(b"$ANG"):
-                    bad -= 1
+                if self.bad_checksum and rep.startswith(b"$ANG"):
+                    self.bad_checksum -= 1
                     c = int(rep[-4:-2], 16) ^ 0x01
                     rep = rep[:-4] + f"{c:02X}".encode() + b"\r\n"
                     self.stats["bad_checksum_sent"] += 1
                 else:
                     self.stats["sent"] += 1
-                if garbage:
-                    g = self.rng.integers(0x20, 0x7F, garbage, dtype=np.uint8)
+                if self.garbage:
+                    g = self.rng.integers(0x20, 0x7F, self.garbage, dtype=np.uint8)
                     g[g == ord("$")] = ord("#")       # line noise: a line of its own, so
                     rep = g.tobytes() + b"\r\n" + rep  # the reply after it stays intact
-                    self.stats["garbage_bytes"] += garbage + 2
-                    garbage = 0
-                try:
-                    os.write(self._master, rep)
-                except OSError:
-                    self.stats["write_errors"] += 1
+                    self.stats["garbage_bytes"] += self.garbage + 2
+                    self.garbage = 0
+                self._send(rep)
+
+    def _on_plug(self) -> None:
+        self._parser = P.Parser()
+
+    def _on_unplug(self) -> None:
+        self.rate = 0                 # a power cycle: streaming stops

@@ -26,14 +26,14 @@ from typing import Any, Callable
 import numpy as np
 
 from devices import tilt_protocol as T
-from devices.base import Device, Frame, State
+from devices.base import Frame, State
 from devices.params import Param
-from devices.transport import close_port, open_port, read_available, write_all
+from devices.transport import SerialDevice, close_port, read_available, write_all
 
 DEG = math.pi / 180.0
 
 
-class TiltSensor(Device):
+class TiltSensor(SerialDevice):
     KIND = "tilt"
     PARAMS = (
         Param("url", "", "/dev/ttyUSB0", str),
@@ -48,10 +48,7 @@ class TiltSensor(Device):
     )
 
     def __init__(self, name: str, port_factory: Callable[..., Any] | None = None, **params: Any):
-        super().__init__(name, **params)
-        self._port_factory = port_factory or (lambda: open_port(self.params["url"],
-                                                                self.params["baudrate"]))
-        self.port: Any = None
+        super().__init__(name, port_factory, **params)
         self.bin = T.BinParser()
         self.ascii = T.AsciiParser()
         self.offset = np.zeros(2)          # rad, subtracted from every reading (software zero)

@@ -16,11 +16,11 @@ from __future__ import annotations
 
 import os
 import select
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import serial
 
-from devices.base import DeviceError
+from devices.base import Device, DeviceError
 
 #: largest chunk taken from the OS in one read (bytes)
 CHUNK = 1 << 18
@@ -34,6 +34,18 @@ def open_port(url: str, baudrate: int = 115200, **kwargs: Any) -> Any:
     except (serial.SerialException, OSError, ValueError) as exc:
         raise DeviceError(f"cannot open {url}: {exc}") from exc
     return port
+
+
+class SerialDevice(Device):
+    """A driver on one byte port: its parameters ``url`` (any pyserial URL) and ``baudrate``
+    open it, unless a ``port_factory`` is given (tests hand in a :class:`ScriptedPort`).
+    ``_open`` sets ``self.port = self._port_factory()``; ``_close`` takes it back to None."""
+
+    def __init__(self, name: str, port_factory: Callable[[], Any] | None = None, **params: Any):
+        super().__init__(name, **params)
+        self._port_factory = port_factory or (lambda: open_port(self.params["url"],
+                                                                self.params["baudrate"]))
+        self.port: Any = None
 
 
 def read_available(port: Any, timeout: float, max_bytes: int = CHUNK) -> bytes:

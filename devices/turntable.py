@@ -32,15 +32,15 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from devices import turntable_protocol as P
-from devices.base import Device, Frame, State, counter_gap
+from devices.base import Frame, State, counter_gap
 from devices.linecam_board import ClockMap
 from devices.params import Param
-from devices.transport import close_port, open_port, read_available, write_all
+from devices.transport import SerialDevice, close_port, read_available, write_all
 
 DEG = math.pi / 180.0
 
 
-class Turntable(Device):
+class Turntable(SerialDevice):
     KIND = "turntable"
     PARAMS = (
         Param("url", "", "/dev/ttyUSB1", str, doc="any pyserial URL"),
@@ -55,10 +55,7 @@ class Turntable(Device):
     )
 
     def __init__(self, name: str, port_factory: Callable[..., Any] | None = None, **params: Any):
-        super().__init__(name, **params)
-        self._port_factory = port_factory or (lambda: open_port(self.params["url"],
-                                                                self.params["baudrate"]))
-        self.port: Any = None
+        super().__init__(name, port_factory, **params)
         self.parser = P.Parser()
         self.clock = ClockMap()
         self._last: int | None = None

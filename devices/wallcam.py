@@ -201,23 +201,14 @@ class SimWallCamera(_Paced):
                     return []
                 start = self.trigger.t_start      # the same first frame for every camera
             self._next = int(np.floor((start - self.epoch) * fps)) + 1
-        due = self.epoch + self._next / fps
-        if due - now > timeout:
-            time.sleep(max(0.0, timeout))
-            return []
-        time.sleep(max(0.0, due - now))
-        k_now = int(np.floor((time.time() - self.epoch) * fps))
-        k = max(self._next, k_now - self.params["buffers"] + 1)
-        if self._faults:
-            k += self._faults.popleft()
-            self.stats["injected_drops"] += 1
         out = []
         ring = self.ring
-        for j in range(k, max(k, k_now) + 1):
+        for j in self._due_counters(timeout):
             t = self.epoch + j / fps
             img = self.render(j, t)
             self._count(j)
             out.append(Frame(self.name, j, time.time(), t, "image", img,
                              {"sim": True, "ring": ring}))
-        self._next = out[-1].counter + 1
+        if out:
+            self._next = out[-1].counter + 1
         return out
