@@ -35,6 +35,28 @@ os.umask(_UMASK)
 
 
 # --------------------------------------------------------------------------- writing
+def output_parent(path: str | os.PathLike) -> Path:
+    """The directory an output file ``path`` goes into; InputError when it does not exist
+    (outputs are written beside their final name and renamed, so it must be there)."""
+    path = Path(path)
+    directory = path.parent if str(path.parent) else Path(".")
+    if not directory.is_dir():
+        raise InputError(f"output directory {str(directory)!r} does not exist; create it first",
+                         str(path))
+    return directory
+
+
+def output_subdir(path: str | os.PathLike, what: str) -> Path:
+    """The output directory ``path`` for several files, made if needed inside an existing
+    directory; InputError when ``path`` is a file (``what``: the alternative to name)."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise InputError(f"exists and is not a directory; {what}", str(path))
+    output_parent(path)
+    path.mkdir(exist_ok=True)
+    return path
+
+
 @contextlib.contextmanager
 def atomic_write(path: str | os.PathLike, mode: str = "w", **kwargs) -> Iterator[io.IOBase]:
     """Open a temporary file beside ``path``; rename it onto ``path`` on success.
@@ -42,11 +64,7 @@ def atomic_write(path: str | os.PathLike, mode: str = "w", **kwargs) -> Iterator
     On any exception the temporary file is removed and ``path`` is untouched.
     """
     path = Path(path)
-    directory = path.parent if str(path.parent) else Path(".")
-    if not directory.is_dir():
-        raise InputError(f"output directory {str(directory)!r} does not exist; create it first",
-                         str(path))
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=output_parent(path))
     try:
         os.chmod(tmp, 0o666 & ~_UMASK)   # mkstemp makes 0600; outputs get the usual mode
         if "b" not in mode:

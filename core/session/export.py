@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from core.io.errors import InputError
-from core.io.fileio import write_json, write_table
+from core.io.fileio import output_subdir, write_json, write_table
 from core.session import layout as L
 from core.session.reader import Session
 from core.session.statistics import compare
@@ -114,12 +114,7 @@ def export_session(s: Session, out: str | os.PathLike, fmt: str | None = None,
                 "give a directory to get one CSV per group", str(out))
         targets = [(pairs[0], out)]
     else:
-        if out.exists() and not out.is_dir():
-            raise InputError("exists and is not a directory; name a .csv or .json file, or a "
-                             "directory", str(out))
-        if not out.parent.is_dir():
-            raise InputError(f"output directory {str(out.parent)!r} does not exist", str(out))
-        out.mkdir(exist_ok=True)
+        output_subdir(out, "name a .csv or .json file, or a directory")
         targets = [((sec, g), out / f"{sec}_{g}.csv") for sec, g in pairs]
     written = []
     for (sec, g), path in targets:

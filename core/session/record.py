@@ -10,7 +10,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from core.io.errors import InputError
+from core.io.fileio import output_parent
 from core.session.recorder import SessionRecorder
 
 SeriesIn = Mapping[str, Mapping[str, Any]]
@@ -39,11 +39,7 @@ def record_session(path: str | os.PathLike, kind: str, *, config: Mapping | None
     ``"section/group"`` to one line saying what the group is.  Returns the session's uuid.
     """
     path = Path(path)
-    directory = path.parent if str(path.parent) else Path(".")
-    if not directory.is_dir():
-        raise InputError(f"output directory {str(directory)!r} does not exist; create it first",
-                         str(path))
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=output_parent(path))
     os.close(fd)
     os.unlink(tmp)
     try:

@@ -18,8 +18,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from core.io.errors import InputError
-from core.io.fileio import atomic_write
+from core.io.fileio import atomic_write, output_subdir
 from core.session.reader import Session
 from core.session.report import html_writer, text_writer
 from core.session.report.analysis import ReportModel, build_model, stream_rows
@@ -57,13 +56,7 @@ def write_report(s: Session, out: str | os.PathLike, fmt: str | None = None) -> 
         with atomic_write(out) as fh:
             fh.write(html_writer.render(report))
         return [str(out)]
-    if out.exists() and not out.is_dir():
-        raise InputError("exists and is not a directory; PNG reports go to a directory "
-                         "(or name a .html file)", str(out))
-    if not out.parent.is_dir():
-        raise InputError(f"output directory {str(out.parent)!r} does not exist; create it first",
-                         str(out))
-    out.mkdir(exist_ok=True)
+    output_subdir(out, "PNG reports go to a directory (or name a .html file)")
     written = []
     for fg in figs:
         p = out / f"{fg.name}.png"
