@@ -32,6 +32,7 @@ from PySide6.QtWidgets import (
 )
 
 from app.livedata import RingBuffer, RunningStats, break_gaps
+from app.plotstyle import plot_widget
 from app.qtbridge import Bridge
 
 ARCMIN = 60.0 * 180.0 / np.pi          # rad → arcmin
@@ -46,16 +47,8 @@ GAP_S = 1.0
 
 
 def _plot(title: str, ylabel: str, names, colors=COLORS) -> tuple[pg.PlotWidget, list]:
-    w = pg.PlotWidget()
-    w.setBackground("w")
+    w, p = plot_widget(title, ylabel)
     w.setMinimumHeight(120)
-    p = w.getPlotItem()
-    p.setTitle(title, color="#222", size="11pt")
-    p.setLabel("left", ylabel)
-    p.setLabel("bottom", "time since start (s)")
-    p.showGrid(x=True, y=True, alpha=0.25)
-    for side in ("left", "bottom"):          # the unit is in the label: no "ks", no "+1.7e9"
-        p.getAxis(side).enableAutoSIPrefix(False)
     p.setClipToView(True)
     p.setDownsampling(auto=True, mode="peak")
     # an opaque legend box with dark text: readable over the curves

@@ -33,6 +33,7 @@ from PySide6.QtWidgets import (
 )
 
 from app.livedata import RingBuffer
+from app.plotstyle import plot_widget
 from app.qtbridge import Bridge
 
 STATE_COLORS = {"disconnected": "#777777", "connecting": "#b35900", "streaming": "#1a7f37",
@@ -125,21 +126,13 @@ class DevicePanel(QWidget):
 class LinePanel(DevicePanel):
     def __init__(self, name: str, bridge: Bridge, parent: QWidget | None = None):
         super().__init__(name, "line-CCD board", parent)
-        self.plot = pg.PlotWidget()
-        self.plot.setBackground("w")
-        p = self.plot.getPlotItem()
-        p.setTitle("raw line signal", color="#222", size="11pt")
         # fixed units and a fixed scale: DN (never kDN), 0 to the ADC's full scale (a
         # 12-bit board: 4095; grows to 16 bit only if a sample exceeds it), so the axis
         # does not rescale with every frame
-        p.setLabel("left", "signal (DN)")
-        p.setLabel("bottom", "pixel u")
-        for side in ("left", "bottom"):
-            p.getAxis(side).enableAutoSIPrefix(False)
+        self.plot, p = plot_widget("raw line signal", "signal (DN)", "pixel u")
         self.full_scale = 4095
         p.setYRange(0, self.full_scale, padding=0.02)
         p.vb.disableAutoRange(pg.ViewBox.YAxis)
-        p.showGrid(x=True, y=True, alpha=0.25)
         p.setDownsampling(auto=True, mode="peak")
         p.setClipToView(True)
         self.curve = p.plot(pen=pg.mkPen("#1f77b4", width=1))
@@ -256,15 +249,7 @@ class TiltPanel(DevicePanel):
         box = QWidget()
         box.setLayout(grid)
         self.body.addWidget(box)
-        self.plot = pg.PlotWidget()
-        self.plot.setBackground("w")
-        p = self.plot.getPlotItem()
-        p.setTitle("pitch and roll, last 60 s", color="#222", size="11pt")
-        p.setLabel("left", "deg")
-        p.setLabel("bottom", "time since start (s)")
-        for side in ("left", "bottom"):          # no "ks" after 1000 s
-            p.getAxis(side).enableAutoSIPrefix(False)
-        p.showGrid(x=True, y=True, alpha=0.25)
+        self.plot, p = plot_widget("pitch and roll, last 60 s", "deg")
         p.addLegend(offset=(8, 8))
         self.history = RingBuffer(1200, 3)
         self.curves = [p.plot(pen=pg.mkPen(c, width=1.5), name=n)
