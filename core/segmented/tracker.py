@@ -199,36 +199,29 @@ def track(streams: SegmentStreams, config: TrackerConfig = TrackerConfig(),
         n_ok = near_ok[k] and (inner or not simulate_rings)
 
         # ------------------------------------------------ segment logic (hysteresis)
+        # the same rule in both directions: light the other segment's ring when the range is
+        # beyond the band towards it, switch after `confirm` good samples of it (or at once
+        # when the own segment is lost), then cross-fade or put the own ring out
+        lo, hi = config.handover_mm - config.band_mm, config.handover_mm + config.band_mm
         if mode == FAR:
-            if np.isfinite(rng) and rng < config.handover_mm - config.band_mm and not inner \
-                    and not any(p[1] == "inner" for p in pending):
-                command(k, INNER_ON)
-            if np.isfinite(rng) and rng > config.handover_mm + config.band_mm and inner \
-                    and fade_k < 0 and not any(p[1] == "inner" for p in pending):
-                command(k, INNER_OFF)
-            want = np.isfinite(rng) and rng < config.handover_mm - config.band_mm
-            confirm_count = confirm_count + 1 if (want and inner and n_ok) else 0
-            if confirm_count >= config.confirm or (not f_ok and n_ok and not outer):
-                mode, confirm_count = NEAR, 0
-                if outer and config.fade > 0 and f_ok:
-                    fade_k = 0
-                elif outer:
-                    command(k, OUTER_OFF)
+            own, other, new_mode, toward, away = "outer", "inner", NEAR, rng < lo, rng > hi
+            own_lit, other_lit, own_ok, other_ok = outer, inner, f_ok, n_ok
         else:
-            if np.isfinite(rng) and rng > config.handover_mm + config.band_mm and not outer \
-                    and not any(p[1] == "outer" for p in pending):
-                command(k, OUTER_ON)
-            if np.isfinite(rng) and rng < config.handover_mm - config.band_mm and outer \
-                    and fade_k < 0 and not any(p[1] == "outer" for p in pending):
-                command(k, OUTER_OFF)
-            want = np.isfinite(rng) and rng > config.handover_mm + config.band_mm
-            confirm_count = confirm_count + 1 if (want and outer and f_ok) else 0
-            if confirm_count >= config.confirm or (not n_ok and f_ok and not inner):
-                mode, confirm_count = FAR, 0
-                if inner and config.fade > 0 and n_ok:
-                    fade_k = 0
-                elif inner:
-                    command(k, INNER_OFF)
+            own, other, new_mode, toward, away = "inner", "outer", FAR, rng > hi, rng < lo
+            own_lit, other_lit, own_ok, other_ok = inner, outer, n_ok, f_ok
+        toward, away = bool(np.isfinite(rng) and toward), bool(np.isfinite(rng) and away)
+        other_pending = any(p[1] == other for p in pending)
+        if toward and not other_lit and not other_pending:
+            command(k, f"{other}-on")
+        if away and other_lit and fade_k < 0 and not other_pending:
+            command(k, f"{other}-off")
+        confirm_count = confirm_count + 1 if (toward and other_lit and other_ok) else 0
+        if confirm_count >= config.confirm or (not own_ok and other_ok and not own_lit):
+            mode, confirm_count = new_mode, 0
+            if own_lit and config.fade > 0 and own_ok:
+                fade_k = 0
+            elif own_lit:
+                command(k, f"{own}-off")
         hand[k] = outer and inner
 
         # ------------------------------------------------ measurement of the source
