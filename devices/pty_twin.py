@@ -11,33 +11,28 @@ way, and writes them with :meth:`PtyTwin._send`.
 
 from __future__ import annotations
 
-import collections
 import os
-import threading
 import time
 import tty
-from collections import Counter
 from pathlib import Path
-from typing import Self
+
+from devices.twin import Twin
 
 #: the faults every pty twin can be told to show (:meth:`PtyTwin.inject`)
 FAULTS = ("silent", "garbage", "checksum", "unplug")
 
 
-class PtyTwin:
+class PtyTwin(Twin):
     """A simulated serial instrument served on a pty by one thread (``start``/``stop``,
     or ``with``); ``stats`` counts what it sent and spoiled, for exact test comparisons."""
 
+    FAULTS = FAULTS
     thread_name = "fake-pty"
 
     def __init__(self, link_dir: str | os.PathLike | None, link_name: str):
+        super().__init__()
         self.link = None if link_dir is None else Path(link_dir) / link_name
-        self.stats: Counter[str] = Counter()
-        self._faults: collections.deque = collections.deque()
-        self._lock = threading.Lock()
         self._master = self._slave = None
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
         self.slave_name = ""
         # the injected faults in force (read and decremented by the subclass's _serve)
         self.silent_until = 0.0      # time.time() until which nothing is answered
@@ -50,39 +45,11 @@ class PtyTwin:
         """The port the driver opens: the link when there is one, else the pty's slave."""
         return str(self.link) if self.link is not None else self.slave_name
 
-    def start(self) -> Self:
+    def _open_transport(self) -> None:
         self._plug()
-        self._thread = threading.Thread(target=self._serve, name=self.thread_name, daemon=True)
-        self._thread.start()
-        return self
 
-    def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(2.0)
+    def _close_transport(self) -> None:
         self._unplug_now()
-
-    def __enter__(self) -> Self:
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
-
-    def inject(self, kind: str, n: float = 1) -> None:
-        """Queue a fault (one of :data:`FAULTS`) for the server thread."""
-        if kind not in FAULTS:
-            raise ValueError(f"unknown fault {kind!r}")
-        with self._lock:
-            self._faults.append((kind, n))
-
-    def _take_faults(self) -> list:
-        with self._lock:
-            f = list(self._faults)
-            self._faults.clear()
-        return f
-
-    def _serve(self) -> None:
-        raise NotImplementedError
 
     def _port_ready(self) -> bool:
         """Take the injected faults; False while the port is unplugged and on the turn it

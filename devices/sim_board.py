@@ -20,27 +20,29 @@ check the driver's counts exactly.
 
 from __future__ import annotations
 
-import collections
 import select
 import socket
-import threading
 import time
-from collections import Counter
 
 import numpy as np
 
 from devices import protocol_linecam as P
 from devices.scene import LineRenderer, SimpleScene
+from devices.twin import Twin
 
 
-class FakeLineBoard:
+class FakeLineBoard(Twin):
+    FAULTS = ("crc", "header", "truncate", "gap", "garbage", "stall", "disconnect")
+
     def __init__(self, camera_id: int = 0, camera: str = "1L", scene=None, *,
                  line_rate_hz: float = 2000.0, exposure_us: float = 100.0, mode: str = "raw",
                  threshold: int = 200, epoch: float | None = None, seed: int = 0,
                  host: str = "127.0.0.1", port: int = 0, tick_s: float = 0.002,
                  fifo_frames: int | None = None, pixels: int = 2048, peak_amplitude: float = 3000.0):
+        super().__init__()
         self.camera_id = camera_id
         self.camera = camera
+        self.thread_name = f"fake-board-{camera}"
         self.epoch = time.time() if epoch is None else float(epoch)
         self.scene = scene if scene is not None else SimpleScene(t0=self.epoch)
         self.line_rate = float(line_rate_hz)
@@ -55,52 +57,27 @@ class FakeLineBoard:
         self.amplitude = peak_amplitude
         self.renderer = LineRenderer(pixels, seed=seed + 17 * camera_id)
         self.rng = np.random.default_rng(seed + 1000 + camera_id)
-        self.stats: Counter[str] = Counter()
         self.commands: list[tuple[int, int]] = []   # (opcode, argument) as received
-        self._faults: collections.deque = collections.deque()
-        self._lock = threading.Lock()
         self._listener: socket.socket | None = None
         self._conn: socket.socket | None = None
         self._down_until = 0.0
         self._stalled_until = 0.0
         self._streaming = False
         self._next_k = 0
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
 
     # ------------------------------------------------------------------ control
     @property
     def url(self) -> str:
         return f"socket://{self.host}:{self.port}"
 
-    def start(self) -> "FakeLineBoard":
+    def _open_transport(self) -> None:
         self._listen()
-        self._thread = threading.Thread(target=self._serve, name=f"fake-board-{self.camera}",
-                                        daemon=True)
-        self._thread.start()
-        return self
 
-    def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(2.0)
+    def _close_transport(self) -> None:
         self._drop_connection()
         if self._listener is not None:
             self._listener.close()
             self._listener = None
-
-    def __enter__(self) -> "FakeLineBoard":
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
-
-    def inject(self, kind: str, n: float = 1) -> None:
-        """Queue a fault (see the module doc); applied to the next frames sent."""
-        if kind not in ("crc", "header", "truncate", "gap", "garbage", "stall", "disconnect"):
-            raise ValueError(f"unknown fault {kind!r}")
-        with self._lock:
-            self._faults.append((kind, n))
 
     def connected(self) -> bool:
         return self._conn is not None
@@ -236,9 +213,7 @@ class FakeLineBoard:
             self._next_k += lost
         ks = np.arange(self._next_k, k_due + 1)
         # map queued faults onto the frames of this batch; what does not fit waits
-        with self._lock:
-            faults = list(self._faults)
-            self._faults.clear()
+        faults = self._take_faults()
         spoil: dict[int, str] = {}
         garbage: dict[int, int] = {}
         skip: set[int] = set()
