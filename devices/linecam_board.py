@@ -271,10 +271,3 @@ class LineBoard(SerialDevice):
                 self.stats["ack_timeouts"] += 1
                 self.emit("error", f"no ack for {P.OPCODES.get(op, op)}({arg}) within {limit} s")
         return frames
-
-    def counters(self) -> dict[str, int]:
-        c = dict(self.stats)
-        for k, v in self.parser.stats.items():
-            if k != "frames":
-                c[k] = v
-        return c

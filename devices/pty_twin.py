@@ -12,6 +12,7 @@ way, and writes them with :meth:`PtyTwin._send`.
 from __future__ import annotations
 
 import os
+import select
 import time
 import tty
 from pathlib import Path
@@ -88,6 +89,16 @@ class PtyTwin(Twin):
             self.stats["ignored"] += 1
             return True
         return False
+
+    def _receive(self, wait: float) -> bytes:
+        """What the driver wrote within ``wait`` s (b"" when nothing came)."""
+        r, _, _ = select.select([self._master], [], [], wait)
+        if not r:
+            return b""
+        try:
+            return os.read(self._master, 4096)
+        except OSError:
+            return b""
 
     def _send(self, data: bytes) -> None:
         try:

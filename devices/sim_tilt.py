@@ -17,7 +17,6 @@ removed; then a new pty behind the same link).
 from __future__ import annotations
 
 import os
-import select
 import time
 
 import numpy as np
@@ -65,13 +64,9 @@ class FakeInclinometer(PtyTwin):
             wait = 0.02
             if self.stream_hz > 0:
                 wait = max(0.0, min(wait, next_line - time.monotonic()))
-            r, _, _ = select.select([self._master], [], [], wait)
+            data = self._receive(wait)
             replies: list[bytes] = []
-            if r:
-                try:
-                    data = os.read(self._master, 4096)
-                except OSError:
-                    data = b""
+            if data:
                 if self.protocol == "bin68":
                     for addr, cmd, payload in self._binp.feed(data):
                         if addr != self.address:

@@ -23,7 +23,6 @@ with the truth exactly.
 from __future__ import annotations
 
 import os
-import select
 import time
 
 import numpy as np
@@ -93,13 +92,9 @@ class FakeTurntable(PtyTwin):
             wait = 0.02
             if self.rate:
                 wait = max(0.0, min(wait, self.epoch + self._k_next / self.rate - time.time()))
-            r, _, _ = select.select([self._master], [], [], wait)
+            data = self._receive(wait)
             replies: list[bytes] = []
-            if r:
-                try:
-                    data = os.read(self._master, 4096)
-                except OSError:
-                    data = b""
+            if data:
                 parser = self._parser
                 for m in parser.feed(data):
                     replies.append(self._answer(m, time.time()))

@@ -210,12 +210,7 @@ class TiltSensor(SerialDevice):
                 self._answered()
         return out
 
-    def counters(self) -> dict[str, int]:
-        c = dict(self.stats)
-        parser = self.bin if self.params["protocol"] == "bin68" else self.ascii
-        for k, v in parser.stats.items():
-            if k != "frames":
-                c[k] = v
-        return c
+    def _frame_parser(self):
+        return self.bin if self.params["protocol"] == "bin68" else self.ascii
 
 

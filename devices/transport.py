@@ -47,6 +47,19 @@ class SerialDevice(Device):
                                                                 self.params["baudrate"]))
         self.port: Any = None
 
+    def _frame_parser(self) -> Any:
+        """The parser of the bytes from the port (its ``stats`` join the counters)."""
+        return self.parser
+
+    def counters(self) -> dict[str, int]:
+        """The driver's counters with its parser's (CRC errors, resyncs, ...); the frame count
+        is the driver's own."""
+        c = dict(self.stats)
+        for k, v in self._frame_parser().stats.items():
+            if k != "frames":
+                c[k] = v
+        return c
+
 
 def read_available(port: Any, timeout: float, max_bytes: int = CHUNK) -> bytes:
     """Wait up to ``timeout`` s for data on ``port`` and return what is there (maybe b'').

@@ -198,10 +198,3 @@ class Turntable(SerialDevice):
         self.stats["frames"] += 1
         return Frame(self.name, a.counter, t_host, t_dev, "attitude", np.array(a.deg) * DEG,
                      {"t_controller": a.t_s, "deg": a.deg})
-
-    def counters(self) -> dict[str, int]:
-        c = dict(self.stats)
-        for k, v in self.parser.stats.items():
-            if k != "frames":
-                c[k] = v
-        return c
