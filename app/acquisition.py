@@ -36,6 +36,9 @@ gate, so recording can start and stop without restarting the acquisition.  The
 recorder flushes every second: a crash loses at most that.
 """
 
+# Over 400 lines on purpose: one controller owns the engine's lifecycle, the pipelines it
+# subscribes and the recording, which must start and stop together.
+
 from __future__ import annotations
 
 import threading

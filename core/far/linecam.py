@@ -28,6 +28,9 @@ Public API (used by the near segment's segmented tracker and the devices):
   per-point status, residual, number of cameras and predicted uncertainty.
 """
 
+# Over 400 lines on purpose: one model (the line camera of seed 001 §3.1: intrinsics,
+# extrinsics, viewing planes) and the position solve that inverts it, kept together.
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field

@@ -10,6 +10,9 @@ Every problem is raised as :class:`core.io.errors.InputError` naming the file an
 where it applies, the line.
 """
 
+# Over 400 lines on purpose: the project's one reader and writer of contract files (tables,
+# JSON, atomic writes); each function is small and they share the error conventions.
+
 from __future__ import annotations
 
 import contextlib

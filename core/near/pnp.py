@@ -28,6 +28,9 @@ Method
 5. Covariance ``σ² (JᵀJ)⁻¹`` at the solution, and the RMS reprojection error.
 """
 
+# Over 400 lines on purpose: one estimation problem (the planar P4P of seed 001 §4) with its
+# target, linear start, LM refinement, flip candidates and covariance, kept together.
+
 from __future__ import annotations
 
 from dataclasses import dataclass

@@ -20,6 +20,10 @@ place, so flushed rows stay valid.  A kill therefore loses the rows since the la
 flush plus, in groups with raw lines, less than one chunk (256 lines of 2048 px).
 """
 
+# Over 400 lines on purpose: the queueing, the timer thread's flushes and close() share one
+# lock and one set of invariants (what a kill may lose); provenance, text datasets and column
+# checks are in core/session/writing.py already.
+
 from __future__ import annotations
 
 import contextlib

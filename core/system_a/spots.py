@@ -34,6 +34,10 @@ Usage, live (one tracker per wall camera)::
 and in batch :func:`track_spots` (``posemeter detect spots``).
 """
 
+# Over 400 lines on purpose: SpotTracker's steps (predict, window and full-frame search,
+# fit, acceptance, fixed marks) share its per-spot state; the Gaussian fit and the static
+# wall are in gaussfit.py and wallbg.py.
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
