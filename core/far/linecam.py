@@ -26,10 +26,10 @@ Public API (used by the near segment's segmented tracker and the devices):
 * :func:`locate` — 3-D points from an ``(N, C)`` array of pixel observations (NaN =
   not seen), vectorised over ``N``; returns a :class:`Located` with the points, the
   per-point status, residual, number of cameras and predicted uncertainty.
-"""
 
-# Over 400 lines on purpose: one model (the line camera of seed 001 §3.1: intrinsics,
-# extrinsics, viewing planes) and the position solve that inverts it, kept together.
+Length (over 400 lines): one model and its solve (seed 001 §3.1) — the camera, the rig,
+their file records with the contract's checks, and the vectorised position solve.
+"""
 
 from __future__ import annotations
 

@@ -8,10 +8,11 @@ the same directory and renamed, so a failed command never leaves a partial file.
 
 Every problem is raised as :class:`core.io.errors.InputError` naming the file and,
 where it applies, the line.
-"""
 
-# Over 400 lines on purpose: the project's one reader and writer of contract files (tables,
-# JSON, atomic writes); each function is small and they share the error conventions.
+Length (over 400 lines): the contract's one reader and one writer of every text format
+(CSV tables, JSON records) with all their checks; splitting would part each reader from
+the checks it shares with the others.
+"""
 
 from __future__ import annotations
 
@@ -40,10 +41,15 @@ os.umask(_UMASK)
 
 
 # --------------------------------------------------------------------------- writing
-def output_parent(path: str | os.PathLike) -> Path:
-    """The directory an output file ``path`` goes into; InputError when it does not exist
-    (outputs are written beside their final name and renamed, so it must be there)."""
+def output_parent(path: str | os.PathLike, file: bool = False) -> Path:
+    """The existing directory that ``path`` (a file or directory to write) goes in; bad
+    input naming ``path`` when that directory does not exist (outputs never create their
+    parents: a typo in a path must not scatter directories), or with ``file`` when
+    ``path`` is an existing directory."""
     path = Path(path)
+    if file and path.is_dir():
+        raise InputError("is an existing directory; give the name of a file to write",
+                         str(path))
     directory = path.parent if str(path.parent) else Path(".")
     if not directory.is_dir():
         raise InputError(f"output directory {str(directory)!r} does not exist; create it first",
@@ -69,10 +75,8 @@ def atomic_write(path: str | os.PathLike, mode: str = "w", **kwargs) -> Iterator
     On any exception the temporary file is removed and ``path`` is untouched.
     """
     path = Path(path)
-    if path.is_dir():
-        raise InputError("is an existing directory; give the name of a file to write",
-                         str(path))
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=output_parent(path))
+    directory = output_parent(path, file=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
     try:
         os.chmod(tmp, 0o666 & ~_UMASK)   # mkstemp makes 0600; outputs get the usual mode
         if "b" not in mode:

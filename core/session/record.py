@@ -39,7 +39,8 @@ def record_session(path: str | os.PathLike, kind: str, *, config: Mapping | None
     ``"section/group"`` to one line saying what the group is.  Returns the session's uuid.
     """
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=output_parent(path))
+    directory = output_parent(path, file=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
     os.close(fd)
     os.unlink(tmp)
     try:

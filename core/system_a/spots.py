@@ -32,11 +32,11 @@ Usage, live (one tracker per wall camera)::
         det = tr.update(frame)       # det.uv (S, 2), NaN where a spot is not found
 
 and in batch :func:`track_spots` (``posemeter detect spots``).
-"""
 
-# Over 400 lines on purpose: SpotTracker's steps (predict, window and full-frame search,
-# fit, acceptance, fixed marks) share its per-spot state; the Gaussian fit and the static
-# wall are in gaussfit.py and wallbg.py.
+Length (over 400 lines): SpotTracker's steps (predict, window and full-frame search,
+fit, acceptance, fixed marks) share its per-spot state; the Gaussian fit and the static
+wall are in gaussfit.py and wallbg.py.
+"""
 
 from __future__ import annotations
 
