@@ -34,6 +34,9 @@ VERSION = re.search(r'__version__\s*=\s*"([^"]+)"',
 QT_PLUGINS = {
     "platforms": {"xcb", "offscreen", "minimal", "windows", "cocoa"},
     "imageformats": {"jpeg", "gif", "ico", "svg"},
+    # the native widget look; PySide6 ships these on Windows and macOS only (Linux
+    # wheels have no styles plugins: nothing is collected there).  Not tested here.
+    "styles": {"modernwindowsstyle", "windowsvistastyle", "macstyle"},
 }
 #: never in the bundle: test and benchmark code, build tools, GUI toolkits we do not use
 EXCLUDES = [
@@ -124,8 +127,10 @@ cli_script = _entry_script("posemeter", [])
 gui_script = _entry_script("posemeter_gui", ["gui"])
 two_programs = is_win or is_darwin          # the console/GUI split
 
+# serial: pyserial finds the handler of a URL scheme (socket://, loop://, rfc2217://, the
+# simulated twins' transport) by importing serial.urlhandler.protocol_<scheme> at run time
 hidden = (collect_submodules("core") + collect_submodules("devices")
-          + collect_submodules("app"))
+          + collect_submodules("app") + collect_submodules("serial"))
 datas = [(str(ROOT / "resources"), "resources")]
 for dist in ("posemeter",):                 # version and licence for the About dialog
     try:
