@@ -32,6 +32,7 @@ from PySide6.QtWidgets import (
 )
 
 from app.livedata import RingBuffer, RunningStats, break_gaps
+from app.plotstyle import plot_widget
 from app.qtbridge import Bridge
 
 ARCMIN = 60.0 * 180.0 / np.pi          # rad → arcmin
@@ -67,16 +68,9 @@ def set_title(w: pg.PlotWidget, title: str, entries=()) -> None:
 
 
 def _plot(title: str, ylabel: str, names, colors=COLORS) -> tuple[pg.PlotWidget, list]:
-    w = pg.PlotWidget()
-    w.setBackground("w")
+    w, p = plot_widget(title, ylabel)
     w.setMinimumHeight(80)
-    p = w.getPlotItem()
     set_title(w, title, [(n, c, False) for n, c in zip(names, colors)])
-    p.setLabel("left", ylabel)
-    p.setLabel("bottom", "time since start (s)")
-    p.showGrid(x=True, y=True, alpha=0.25)
-    for side in ("left", "bottom"):          # the unit is in the label: no "ks", no "+1.7e9"
-        p.getAxis(side).enableAutoSIPrefix(False)
     p.setClipToView(True)
     p.setDownsampling(auto=True, mode="peak")
     curves = [p.plot(pen=pg.mkPen(c, width=1.5), name=n, connect="finite")
