@@ -38,6 +38,9 @@ Recording: a :class:`devices.recorder.SessionSink` on a
 ``posemeter acquire``), attached and detached while the engine runs through a
 gate, so recording can start and stop without restarting the acquisition.  The
 recorder flushes every second: a crash loses at most that.
+
+Length (over 400 lines): one controller owns the engine's lifecycle, the pipelines it
+subscribes and the recording, which must start and stop together.
 """
 
 from __future__ import annotations

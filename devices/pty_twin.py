@@ -3,78 +3,108 @@
 The driver opens the slave side of ``os.openpty`` like any serial port; with ``link_dir``
 the port's path is a symbolic link there (as ``/dev/serial/by-id`` links are), so the port
 can vanish (``unplug``: pty closed, link removed) and come back under the same name.
-A subclass implements ``_serve`` (its protocol, on the server thread) and takes the
-injected faults with :meth:`PtyTwin._take_faults`.
+A subclass implements ``_serve`` (its protocol, on the server thread): each turn it calls
+:meth:`PtyTwin._port_ready` (which takes the injected faults and unplugs and replugs the port),
+spoils its replies by the pending ``garbage`` and ``bad_checksum`` counts in its own protocol's
+way, and writes them with :meth:`PtyTwin._send`.
 """
 
 from __future__ import annotations
 
-import collections
 import os
-import threading
+import select
+import time
 import tty
-from collections import Counter
 from pathlib import Path
-from typing import Self
+
+from devices.twin import Twin
 
 #: the faults every pty twin can be told to show (:meth:`PtyTwin.inject`)
 FAULTS = ("silent", "garbage", "checksum", "unplug")
 
 
-class PtyTwin:
+class PtyTwin(Twin):
     """A simulated serial instrument served on a pty by one thread (``start``/``stop``,
     or ``with``); ``stats`` counts what it sent and spoiled, for exact test comparisons."""
 
+    FAULTS = FAULTS
     thread_name = "fake-pty"
 
     def __init__(self, link_dir: str | os.PathLike | None, link_name: str):
+        super().__init__()
         self.link = None if link_dir is None else Path(link_dir) / link_name
-        self.stats: Counter[str] = Counter()
-        self._faults: collections.deque = collections.deque()
-        self._lock = threading.Lock()
         self._master = self._slave = None
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
         self.slave_name = ""
+        # the injected faults in force (read and decremented by the subclass's _serve)
+        self.silent_until = 0.0      # time.time() until which nothing is answered
+        self.down_until = 0.0        # time.time() at which an unplugged port comes back
+        self.garbage = 0             # bytes of line noise to put before the next reply
+        self.bad_checksum = 0        # replies still to send with a wrong checksum
 
     @property
     def path(self) -> str:
         """The port the driver opens: the link when there is one, else the pty's slave."""
         return str(self.link) if self.link is not None else self.slave_name
 
-    def start(self) -> Self:
+    def _open_transport(self) -> None:
         self._plug()
-        self._thread = threading.Thread(target=self._serve, name=self.thread_name, daemon=True)
-        self._thread.start()
-        return self
 
-    def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(2.0)
+    def _close_transport(self) -> None:
         self._unplug_now()
 
-    def __enter__(self) -> Self:
-        return self.start()
+    def _port_ready(self) -> bool:
+        """Take the injected faults; False while the port is unplugged and on the turn it
+        comes back (the caller starts its next turn), True when the turn may serve."""
+        now = time.time()
+        for kind, n in self._take_faults():
+            if kind == "silent":
+                self.silent_until = now + n
+            elif kind == "garbage":
+                self.garbage += int(n)
+            elif kind == "checksum":
+                self.bad_checksum += int(n)
+            elif kind == "unplug":
+                self.stats["unplugged"] += 1
+                self._unplug_now()
+                self.down_until = now + n
+                self._on_unplug()
+        if self._master is None:
+            if now >= self.down_until:
+                self._plug()
+                self._on_plug()
+            else:
+                time.sleep(0.005)
+            return False
+        return True
 
-    def __exit__(self, *exc) -> None:
-        self.stop()
+    def _on_plug(self) -> None:
+        """Called when an unplugged port comes back (a fresh parser, say)."""
 
-    def inject(self, kind: str, n: float = 1) -> None:
-        """Queue a fault (one of :data:`FAULTS`) for the server thread."""
-        if kind not in FAULTS:
-            raise ValueError(f"unknown fault {kind!r}")
-        with self._lock:
-            self._faults.append((kind, n))
+    def _on_unplug(self) -> None:
+        """Called when the port is unplugged (a power cycle)."""
 
-    def _take_faults(self) -> list:
-        with self._lock:
-            f = list(self._faults)
-            self._faults.clear()
-        return f
+    def _silent(self) -> bool:
+        """Whether a reply now is swallowed (the ``silent`` fault); counts it as ignored."""
+        if time.time() < self.silent_until:
+            self.stats["ignored"] += 1
+            return True
+        return False
 
-    def _serve(self) -> None:
-        raise NotImplementedError
+    def _receive(self, wait: float) -> bytes:
+        """What the driver wrote within ``wait`` s (b"" when nothing came)."""
+        r, _, _ = select.select([self._master], [], [], wait)
+        if not r:
+            return b""
+        try:
+            return os.read(self._master, 4096)
+        except OSError:
+            return b""
+
+    def _send(self, data: bytes) -> None:
+        try:
+            os.write(self._master, data)
+        except OSError:
+            self.stats["write_errors"] += 1
 
     # ------------------------------------------------------------------ the pty
     def _plug(self) -> None:

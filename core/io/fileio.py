@@ -57,6 +57,17 @@ def output_parent(path: str | os.PathLike, file: bool = False) -> Path:
     return directory
 
 
+def output_subdir(path: str | os.PathLike, what: str) -> Path:
+    """The output directory ``path`` for several files, made if needed inside an existing
+    directory; InputError when ``path`` is a file (``what``: the alternative to name)."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise InputError(f"exists and is not a directory; {what}", str(path))
+    output_parent(path)
+    path.mkdir(exist_ok=True)
+    return path
+
+
 @contextlib.contextmanager
 def atomic_write(path: str | os.PathLike, mode: str = "w", **kwargs) -> Iterator[io.IOBase]:
     """Open a temporary file beside ``path``; rename it onto ``path`` on success.
