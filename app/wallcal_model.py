@@ -24,6 +24,10 @@ Readers and chain are the core's (one place for each format and step):
 :func:`core.system_a.files.read_survey`, ``read_collinear``, ``read_check`` and
 :func:`core.system_a.chain.calibrate_wall` (see :meth:`WallCalModel.run`).  Pixels are SYSTEM.md's: (0, 0) the centre of the top-left
 pixel.
+
+Length (over 400 lines): the wizard's state, its validation (blocked, mark test,
+suspect point, straightness) and the project file share one revisioned record; the
+estimators themselves are the core's.
 """
 
 from __future__ import annotations

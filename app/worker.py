@@ -37,6 +37,9 @@ code and the recording's path; the window shows the fault; the recording's file 
 readable up to its last flush (the recorder flushes every second) and ``Start``
 starts a new worker.  A worker whose GUI dies sees its pipe end and closes the
 recording and the rig itself.
+
+Length (over 400 lines): both ends of one protocol (the GUI-side stand-in and the
+worker's loop) live together so a message cannot change on one side only.
 """
 
 from __future__ import annotations

@@ -25,6 +25,9 @@ pipeline and its replay, ``calibrate frames``, the benchmarks — runs the chain
    target (its ring lit); under :data:`MIN_SOLVED` a warning naming the likely cause.
 
 Units: mm, px, s, rad.
+
+Length (over 400 lines): the far and near measurement steps, the epoch clock and the
+quality warnings are the one chain every caller shares; the estimators are elsewhere.
 """
 
 from __future__ import annotations
