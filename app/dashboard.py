@@ -107,11 +107,13 @@ class Dashboard(QWidget):
         self.samples = 0
         self.running = False                 # set by the window at Start / Stop
         self.newest_t: float | None = None
+        self.health: dict[str, dict] = {}    # segment -> SegmentHealth.as_dict()
         self._n_refresh = 0
         self._dirty = False
         self._build()
         bridge.on("sample", self.add_sample, self)
         bridge.on("tilt", self.add_tilt, self)
+        bridge.on("health", self.add_health, self)
 
     # ------------------------------------------------------------------ layout
     def _build(self) -> None:
@@ -134,6 +136,13 @@ class Dashboard(QWidget):
         top.addSpacing(20)
         top.addWidget(self.lag_label)
         top.addStretch(1)
+        # a segment that should see the target and solves too little of it (issue 11):
+        # the fault and its likely cause, not just a thinning curve
+        self.health_label = QLabel("")
+        self.health_label.setWordWrap(True)
+        self.health_label.setToolTip("per segment: epochs solved of those where it should see "
+                                     "the target (last 200); FAULT under the minimum")
+        top.addWidget(self.health_label, 2)
         # the statistics' controls sit with the statistics, under the plots
         stats_bar = QHBoxLayout()
         self.table_note = QLabel("")
@@ -277,6 +286,28 @@ class Dashboard(QWidget):
         self.tilt.extend(np.column_stack([t, d["pitch"], d["roll"]]))
         self._dirty = True
 
+    def add_health(self, h: dict) -> None:
+        """A segment's health (``core.segmented.health.SegmentHealth.as_dict``)."""
+        self.health[str(h["segment"])] = dict(h)
+        self._show_health()
+
+    def _show_health(self) -> None:
+        faults = [h for h in self.health.values() if h.get("fault")]
+        if faults:
+            text = "; ".join(
+                f"{h['segment'].upper()} segment FAULT: solved {h['solved']} of "
+                f"{h['expected']} ({100 * h['solved'] / max(h['expected'], 1):.0f} %)"
+                + (f" — likely {h['cause']}" if h.get("cause") else "") for h in faults)
+            self.health_label.setText(text)
+            self.health_label.setStyleSheet("color: #b00020; font-weight: bold")
+        elif self.health:
+            self.health_label.setText("  ".join(
+                f"{k}: {100 * h['solved'] / max(h['expected'], 1):.0f} % solved"
+                for k, h in sorted(self.health.items()) if h.get("expected")))
+            self.health_label.setStyleSheet("color: #444")
+        else:
+            self.health_label.setText("")
+
     def reset_stats(self) -> None:
         self.pos_stats.reset()
         self.att_stats.reset()
@@ -292,6 +323,8 @@ class Dashboard(QWidget):
         self.newest_t = None
         self.samples = 0
         self.last_seen = {"far": -np.inf, "near": -np.inf}
+        self.health = {}
+        self._show_health()
         self.reset_stats()
         self._dirty = True
 

@@ -145,3 +145,35 @@ def test_stopped_dashboard_does_not_count_latency(dash):
     d.refresh()
     assert d.lag_label.text() == "latency — (stopped)"
     assert "(stopped)" in d.range_label.text() and d.range_label.text().startswith("last range")
+
+
+def test_a_segment_in_fault_is_shown_with_its_cause_and_cleared_at_start(dash, qtbot):
+    """Issue 11: the pipelines' health (solved fraction, fault, likely cause) reaches the
+    dashboard through the bridge; a healthy segment shows its fraction, a fault its cause."""
+    d = dash
+    ok = {"segment": "far", "solved": 198, "expected": 200, "fraction": 0.99, "fault": False,
+          "cause": ""}
+    bad = {"segment": "near", "solved": 12, "expected": 200, "fraction": 0.06, "fault": True,
+           "cause": "swapped LED ids or a wrong camera file"}
+    d.add_health(ok)
+    assert "far: 99 % solved" in d.health_label.text() and "FAULT" not in d.health_label.text()
+    d.add_health(bad)
+    text = d.health_label.text()
+    assert "NEAR segment FAULT: solved 12 of 200 (6 %)" in text
+    assert "swapped LED ids" in text and text.count("FAULT") == 1     # far is healthy
+    d.add_health(dict(bad, solved=190, fault=False, cause=""))   # recovered
+    assert "FAULT" not in d.health_label.text()
+    d.add_health(bad)
+    d.clear(t_start=T0)                                         # a new Start forgets it
+    assert d.health_label.text() == ""
+
+
+def test_health_posted_on_the_bridge_reaches_the_dashboard(qtbot):
+    b = Bridge()
+    d = Dashboard(b, simulated=True, capacity=50)
+    qtbot.addWidget(d)
+    b.post("health", {"segment": "far", "solved": 3, "expected": 150, "fraction": 0.02,
+                      "fault": True, "cause": "target outside the line cameras' field"},
+           key="far", latest=True)
+    qtbot.waitUntil(lambda: "FAR segment FAULT" in d.health_label.text(), timeout=2000)
+    d.grab().save("/tmp/dash_health.png")
