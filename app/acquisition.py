@@ -52,7 +52,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from core.far.strobe import ring_centre
+from core.far.strobe import DEFAULT_PATTERN, ring_centre
 from core.geometry.attitude import Attitude, Pose
 from core.stats import wrap_angle
 from devices.engine import QueuedSubscriber
@@ -82,6 +82,19 @@ def far_sample(res: dict, truth: Callable | None) -> dict | None:
 
 #: a far dashboard sample covers this much device time (several strobe cycles)
 FAR_SAMPLE_S = 0.02
+#: ... and at least this many frames (two cycles of the default strobe pattern)
+MIN_RING_FRAMES = 2 * len(DEFAULT_PATTERN)
+
+
+def _far_bins(t: np.ndarray, every_s: float) -> list[np.ndarray]:
+    """Row indices of each ``every_s`` bin of device time ``t`` (s), in order; a bin
+    holds at least :data:`MIN_RING_FRAMES` frames whatever the line rate."""
+    ft = np.unique(t[np.isfinite(t)])
+    dt = float(np.median(np.diff(ft))) if len(ft) > 1 else 0.0
+    every_s = max(every_s, MIN_RING_FRAMES * dt)
+    k = np.floor((t - np.nanmin(t)) / every_s)
+    k[~np.isfinite(k)] = -1
+    return np.split(np.arange(len(t)), np.flatnonzero(np.diff(k)) + 1)
 
 
 def far_samples(res: dict, truth: Callable | None, every_s: float = FAR_SAMPLE_S) -> list[dict]:
@@ -91,15 +104,45 @@ def far_samples(res: dict, truth: Callable | None, every_s: float = FAR_SAMPLE_S
     t = np.asarray(res["t"], float)
     if len(t) == 0 or not np.isfinite(t).any():
         return []
-    k = np.floor((t - np.nanmin(t)) / every_s)
-    k[~np.isfinite(k)] = -1
-    cuts = np.flatnonzero(np.diff(k)) + 1
     out = []
-    for idx in np.split(np.arange(len(t)), cuts):
+    for idx in _far_bins(t, every_s):
         s = far_sample({c: v[idx] for c, v in res.items()}, truth)
         if s is not None:
             out.append(s)
     return out
+
+
+_FAR_KEYS = ("t", "led", "status", "X", "Y", "Z")
+
+
+class FarSampler:
+    """:func:`far_samples` over a stream of pipeline calls: the last bin of a call
+    that does not yet hold the whole ring is carried into the next call (at a low line
+    rate one dispatch holds less than a strobe cycle, and no call alone would ever give
+    a sample); carried rows older than ``max_carry_s`` are dropped."""
+
+    def __init__(self, truth: Callable | None, every_s: float = FAR_SAMPLE_S,
+                 max_carry_s: float = 0.5):
+        self.truth, self.every_s, self.max_carry_s = truth, every_s, max_carry_s
+        self.carry: dict | None = None
+
+    def __call__(self, r: dict) -> list[dict]:
+        res = {c: np.asarray(r[c]) for c in _FAR_KEYS}
+        if self.carry is not None:
+            res = {c: np.concatenate([self.carry[c], res[c]]) for c in _FAR_KEYS}
+            self.carry = None
+        t = res["t"].astype(float)
+        if len(t) == 0 or not np.isfinite(t).any():
+            return []
+        bins = _far_bins(t, self.every_s)
+        out = []
+        for i, idx in enumerate(bins):
+            s = far_sample({c: v[idx] for c, v in res.items()}, self.truth)
+            if s is not None:
+                out.append(s)
+            elif i == len(bins) - 1 and np.nanmax(t) - np.nanmin(t[idx]) < self.max_carry_s:
+                self.carry = {c: v[idx] for c, v in res.items()}
+        return out
 
 
 class _TiltHistory:
@@ -372,6 +415,7 @@ class Acquisition:
         if far_rig is None or eng.aligner is None or set(far_rig.names) - set(eng.devices):
             return None
         truth = far_truth(self.rig, far_rig)
+        sampler = FarSampler(truth)
 
         def on_result(r: dict) -> None:
             res = far_located(r)
@@ -379,7 +423,7 @@ class Acquisition:
                 self._append("results", "far_points", res, FAR_UNITS)
                 if truth is not None:
                     self._append("reference", "far_points", far_reference(res, truth))
-            for s in far_samples(r, truth):
+            for s in sampler(r):
                 self.post("sample", s)
 
         fp = FarPipeline(far_rig, on_result, survey_to_camera=self.rig.survey_to_camera())
