@@ -100,16 +100,9 @@ def _far_bins(t: np.ndarray, every_s: float) -> list[np.ndarray]:
 def far_samples(res: dict, truth: Callable | None, every_s: float = FAR_SAMPLE_S) -> list[dict]:
     """Dashboard samples of a far result, one per ``every_s`` of device time: however
     many dispatches a pipeline call holds (a coalesced call after a pause holds many),
-    the dashboard gets the same time resolution."""
-    t = np.asarray(res["t"], float)
-    if len(t) == 0 or not np.isfinite(t).any():
-        return []
-    out = []
-    for idx in _far_bins(t, every_s):
-        s = far_sample({c: v[idx] for c, v in res.items()}, truth)
-        if s is not None:
-            out.append(s)
-    return out
+    the dashboard gets the same time resolution (one call of :class:`FarSampler`, its
+    carried remainder dropped)."""
+    return FarSampler(truth, every_s)(res)
 
 
 _FAR_KEYS = ("t", "led", "status", "X", "Y", "Z")
