@@ -185,6 +185,11 @@ class _Abandonable:
             self.fn(batch)
 
 
+def _app_event(message: str, kind: str = "info"):
+    from devices.base import Event
+    return Event("app", kind, message, time.time())
+
+
 def free_path(path: str | Path) -> Path:
     """``path``, or ``stem_1.h5``, ``stem_2.h5`` … when it exists: a recording never
     overwrites an earlier session."""
@@ -253,6 +258,8 @@ class Acquisition:
         self._baseline: dict[str, dict] = {}
         self.last_stop_s: float | None = None
         self._stats: dict = {}
+        #: devices the operator disconnected (they stay so across Stop/Start)
+        self.disabled: set[str] = set()
 
     # ------------------------------------------------------------------ lifecycle
     def open(self) -> "Acquisition":
@@ -278,7 +285,9 @@ class Acquisition:
         if self.engine is not None:
             return
         self.open()
-        eng = self.rig.engine()
+        # a simulated device process that ended is started again (Stop/Start recovers)
+        back = self.rig.restart_twins()
+        eng = self.rig.engine(disabled=sorted(self.disabled))
         eng.subscribe(self._on_frames)
         eng.subscribe(lambda ev: self.post("event", ev), "events")
         self._pipes = []
@@ -295,6 +304,10 @@ class Acquisition:
         self.t0 = time.time()
         self.engine = eng
         eng.start()
+        if back:
+            self.post("event", _app_event(f"simulated device process started again "
+                                          f"(pid {self.rig._server.proc.pid}): "
+                                          f"{', '.join(back)}"))
 
     def stop(self, abandon: bool = False) -> float:
         """Stop the engine (recording, if any, is closed too); returns the engine's
@@ -367,6 +380,13 @@ class Acquisition:
         eng = self.engine
         if eng is not None:
             self._stats = self._with_queues(self._safe_stats(eng)) or self._stats
+        faults = self.twin_faults()
+        for name, c in self._stats.items():
+            if name != "engine" and isinstance(c, dict):
+                if name in faults:
+                    c["twin_fault"] = faults[name]
+                else:
+                    c.pop("twin_fault", None)
         return self._stats
 
     def _with_queues(self, st: dict) -> dict:
@@ -483,6 +503,41 @@ class Acquisition:
         return npl
 
     # ------------------------------------------------------------------ device actions
+    def control(self, name: str, action: str) -> dict:
+        """The operator's ``connect`` / ``disconnect`` / ``restart`` of device ``name``
+        (running or not: a disconnected device stays so at the next Start).  ``restart``
+        of a simulated device whose process ended starts that process again first.
+        Returns ``{"restarted_twins": [...]}``."""
+        if name not in self.devices:
+            raise ValueError(f"no device {name!r} on this rig; devices: "
+                             f"{', '.join(self.devices)}")
+        from devices.engine import Engine
+        if action not in Engine.CONTROLS:
+            raise ValueError(f"device action {action!r}: one of {', '.join(Engine.CONTROLS)}")
+        (self.disabled.add if action == "disconnect" else self.disabled.discard)(name)
+        back: list[str] = []
+        if action in ("restart", "connect") and name in self.rig.twin_faults():
+            back = self.rig.restart_twins()
+            self.post("event", _app_event(f"simulated device process started again (pid "
+                                          f"{self.rig._server.proc.pid}): {', '.join(back)}"))
+        eng = self.engine
+        if eng is not None:
+            eng.control(name, action)
+        return {"restarted_twins": back}
+
+    def twin_faults(self) -> dict[str, str]:
+        """Simulated devices whose twin process is gone, with why."""
+        return self.rig.twin_faults() if self._opened else {}
+
+    def configure(self, name: str, changes: dict) -> dict:
+        """Validate and apply parameter changes to device ``name`` (the open device too);
+        :class:`core.io.errors.InputError` names what is wrong.  Returns all its values."""
+        d = self.devices.get(name)
+        if d is None:
+            raise ValueError(f"no device {name!r} on this rig")
+        d.configure(**changes)
+        return d.params.as_dict()
+
     def zero_tilt(self, name: str) -> bool:
         d = self.devices.get(name)
         if d is None or not hasattr(d, "zero"):
@@ -494,7 +549,9 @@ class Acquisition:
         """Tell a simulated twin to fail (``kind`` as its ``inject``): the sim server's
         board, an in-process board twin, or a simulated camera."""
         srv = getattr(self.rig, "_server", None)
-        if srv is not None and device in srv.info.get("boards", {}):
+        if srv is not None and device in getattr(self.rig, "server_devices", ()):
+            if not srv.alive():
+                return False
             srv.inject(device, kind, n)
             return True
         for t in self.rig.twins:

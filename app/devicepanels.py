@@ -28,6 +28,7 @@ from PySide6.QtWidgets import (
     QPushButton,
     QTableWidget,
     QTableWidgetItem,
+    QTabWidget,
     QVBoxLayout,
     QWidget,
 )
@@ -37,7 +38,10 @@ from app.plotstyle import plot_widget
 from app.qtbridge import Bridge
 
 STATE_COLORS = {"disconnected": "#777777", "connecting": "#b35900", "streaming": "#1a7f37",
-                "fault": "#c62828", "closed": "#777777"}
+                "fault": "#c62828", "closed": "#777777", "connected": "#1a7f37",
+                "faulted": "#c62828", "reconnecting": "#c62828"}
+#: the driver's states as the operator reads them (the engine's ``link`` words)
+LINK_OF_STATE = {"streaming": "connected", "fault": "faulted", "closed": "disconnected"}
 #: counters shown first (others follow alphabetically)
 KEY_COUNTERS = ("received", "delivered", "frames", "missing", "ring_dropped", "crc_error",
                 "truncated", "bad_header", "timeouts", "stalls", "connects", "open_failures",
@@ -53,7 +57,9 @@ class DevicePanel(QWidget):
         self.state = "disconnected"
         self._new = False
         self.frame = None
-        head = QHBoxLayout()
+        head = self.head = QHBoxLayout()
+        self.control = None                 # app.devicecontrol.DeviceControl, when attached
+        self._enabled = True
         title = QLabel(f"{name}  ({kind})")
         f = QFont()
         f.setPointSize(13)
@@ -75,28 +81,48 @@ class DevicePanel(QWidget):
         self.counters.verticalHeader().setVisible(False)
         self.counters.setEditTriggers(QTableWidget.NoEditTriggers)
         self.counters.horizontalHeader().setSectionResizeMode(QHeaderView.Stretch)
-        self.counters.setMaximumWidth(300)
-        self.counters.setMinimumWidth(240)
+        self.side = QTabWidget()             # counters; the device's parameters when attached
+        self.side.addTab(self.counters, "Counters")
+        self.side.setMaximumWidth(320)
+        self.side.setMinimumWidth(250)
         self.body = QVBoxLayout()
         mid = QHBoxLayout()
         mid.addLayout(self.body, 1)
-        mid.addWidget(self.counters)
+        mid.addWidget(self.side)
         lay = QVBoxLayout(self)
         lay.addLayout(head)
         lay.addLayout(mid, 1)
         lay.addWidget(self.info)
         self.set_state("disconnected")
 
+    def attach_control(self, control) -> None:
+        """Connect / Disconnect / Restart in the header, the parameter form beside the
+        counters (:class:`app.devicecontrol.DeviceControl`)."""
+        self.control = control
+        self.head.insertWidget(1, control.buttons)
+        self.side.addTab(control, "Parameters")
+
     def set_state(self, state: str) -> None:
+        """Show the device's state: the engine's link words (connected, connecting,
+        reconnecting, faulted, disconnected); a driver state is translated."""
+        if self.control is not None:
+            state = LINK_OF_STATE.get(state, state)
+            if state == "disconnected" and self._enabled and self.state not in (
+                    "disconnected", "closed"):
+                state = "reconnecting"        # lost, not asked for: the engine retries
         self.state = state
         self.state_label.setText(state)
         self.state_label.setStyleSheet(f"color: {STATE_COLORS.get(state, '#000')}")
 
     def update_stats(self, c: dict) -> None:
-        self.set_state(str(c.get("state", self.state)))
+        if isinstance(c.get("enabled"), bool):
+            self._enabled = c["enabled"]
+        if self.control is not None:
+            self.control.update_stats(c)
+        self.set_state(str(c.get("link", c.get("state", self.state))))
         keys = [k for k in KEY_COUNTERS if k in c] + sorted(
             k for k in c if k not in KEY_COUNTERS and k != "state"
-            and isinstance(c[k], (int, float)))
+            and isinstance(c[k], (int, float)) and not isinstance(c[k], bool))
         self.counters.setRowCount(len(keys))
         for r, k in enumerate(keys):
             self.counters.setItem(r, 0, QTableWidgetItem(k))

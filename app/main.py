@@ -125,6 +125,7 @@ class MainWindow(QMainWindow):
                 p = CameraPanel(d.name, self.bridge)
             self.panels[d.name] = p
             self.device_tabs.addTab(p, d.name)
+        self._attach_device_controls()
         self.tabs.addTab(self.device_tabs, "Devices")
         self._add_optional_tabs()
         if self.system_a is not None:           # the wizard grabs frames from the wall cameras
@@ -181,6 +182,33 @@ class MainWindow(QMainWindow):
         marks = getattr(self.acq.rig.scene, "feature_uv", None)
         return WallCameraPanel(d.name, self.bridge, device=d,
                                marks_uv=marks(d.name) if marks is not None and spec.sim else None)
+
+    def _attach_device_controls(self) -> None:
+        """Connect / Disconnect / Restart and the driver's parameters on every panel;
+        the faults the status bar and Events show (app/devicecontrol.py)."""
+        from app.devicecontrol import FaultMonitor, attach
+        specs = {s.name: s for s in self.acq.cfg.devices}
+        self.controls = {}
+        for d in self.acq.rig.devices:
+            s = specs.get(d.name)
+            if s is not None and d.name in self.panels:
+                self.controls[d.name] = attach(self.panels[d.name], d, self.acq, s.type, s.sim)
+        self.faults = FaultMonitor({n: s.type for n, s in specs.items()})
+
+    def _show_faults(self, st: dict) -> bool:
+        """Alarms into Events, the first fault in red in the status bar; True when a
+        fault is shown."""
+        for dev, kind, text in self.faults.update(st, self.acq.running):
+            self._log_line(time.time(), dev, kind, text)
+        msg = self.faults.status_text()
+        if msg is None:
+            self.status.setStyleSheet("")
+            return False
+        run = "acquiring" if self.acq.running else "stopped"
+        self.status.setText(msg)
+        self.status.setStyleSheet("color: #c62828; font-weight: bold")
+        self.status.setToolTip(f"{run}; faults:\n" + "\n".join(self.faults.faults.values()))
+        return True
 
     def _add_optional_tabs(self) -> None:
         from app.reportview import ReportView
@@ -347,6 +375,8 @@ class MainWindow(QMainWindow):
         eng = st.get("engine", {})
         self.pipeline_dropped = sum(int(v) for k, v in eng.items()
                                     if k.startswith("subscriber.") and k.endswith(".dropped_items"))
+        if self._show_faults(st):
+            return
         self.status.setText(f"{run}   frames delivered {frames}   lost {lost + ring}   "
                             f"not processed {self.pipeline_dropped}   "
                             f"dashboard samples {self.dashboard.samples}   events {self.n_events}")

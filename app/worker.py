@@ -167,7 +167,7 @@ class _Worker:
     def _stats(self) -> dict:
         st = self.acq.stats()
         r = os.times()
-        return {"acq": st, "running": self.acq.running,
+        return {"acq": st, "running": self.acq.running, "twin_pids": _twin_pids(self.acq),
                 "recording": None if self.acq.recording is None else self.acq.recording.path,
                 "worker": {"cpu_s": r.user + r.system, **self.out.stats}}
 
@@ -188,11 +188,9 @@ class _Worker:
         if name == "inject":
             return acq.inject(*args)
         if name == "configure":
-            d = acq.devices.get(args[0])
-            if d is None:
-                raise ValueError(f"no device {args[0]!r} on this rig")
-            d.configure(**args[1])
-            return d.params.as_dict() if hasattr(d.params, "as_dict") else dict(d.params)
+            return acq.configure(args[0], args[1])
+        if name == "device":                       # connect / disconnect / restart
+            return acq.control(args[0], args[1])
         if name == "view":
             self.view = set(args[0])
             return None
@@ -342,6 +340,8 @@ class DeviceInfo:
         self.name, self.type, self.sim = spec.name, spec.type, spec.sim
         self.KIND = _kind_of(spec)
         self.params = _params_of(spec)
+        #: the parameters the driver declares (name, unit, range): the panel's form
+        self.PARAMS = _declared_of(spec)
         self._owner = owner
 
     def configure(self, **changes) -> None:
@@ -351,6 +351,24 @@ class DeviceInfo:
 
     def __repr__(self) -> str:
         return f"DeviceInfo({self.name!r}, {self.KIND!r})"
+
+
+def _driver_class(spec):
+    from devices.rigconfig import DRIVERS
+    if spec.sim and spec.type == "areacam":
+        from devices.areacam import SimAreaCamera
+        return SimAreaCamera
+    if spec.sim and spec.type == "wallcam":
+        from devices.wallcam import SimWallCamera
+        return SimWallCamera
+    return DRIVERS[spec.type]
+
+
+def _declared_of(spec) -> tuple:
+    try:
+        return tuple(_driver_class(spec).PARAMS)
+    except Exception:
+        return ()
 
 
 def _params_of(spec) -> dict:
@@ -534,6 +552,8 @@ class WorkerAcquisition:
             self._stats = payload.get("acq", {})
             self._worker_stats = payload.get("worker", {})
             self._running = bool(payload.get("running"))
+            if "twin_pids" in payload:           # a simulator started again: its new pid
+                self.twin_pids = list(payload["twin_pids"])
             return
         if kind == "frame":
             dev, counter, th, td, k, data, meta = payload
@@ -680,6 +700,18 @@ class WorkerAcquisition:
 
     def zero_tilt(self, name: str) -> bool:
         return bool(self._call("zero_tilt", name))
+
+    def control(self, name: str, action: str) -> dict:
+        """``connect`` / ``disconnect`` / ``restart`` device ``name`` in the worker."""
+        return self._call("device", name, action)
+
+    def configure(self, name: str, changes: dict) -> dict:
+        """Apply parameter changes in the worker (refused: ValueError with the reason)."""
+        vals = self._call("configure", name, changes)
+        d = self.devices.get(name)
+        if d is not None:
+            d.params.update(vals)
+        return vals
 
     def inject(self, device: str, kind: str, n: float = 1) -> bool:
         return bool(self._call("inject", device, kind, n))

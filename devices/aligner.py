@@ -48,11 +48,21 @@ class Aligner:
         self._emitted: dict[str, int] = {}           # newest counter emitted, per device
         self._ordered = True                         # pending slots made in counter order
         self._max_key = -1
+        #: sync devices the operator disconnected: sets do not wait for them
+        self.absent: set[str] = set()
         self.stats: collections.Counter[str] = collections.Counter()
+
+    def set_absent(self, name: str, absent: bool = True) -> None:
+        """A sync device disconnected on purpose (``absent``) or back: while absent,
+        a set is emitted (incomplete) as soon as every other sync device is in it."""
+        if name in self.sync:
+            (self.absent.add if absent else self.absent.discard)(name)
 
     def feed(self, frames: Iterable[Frame]) -> list[AlignedSet]:
         out: list[AlignedSet] = []
         n_sync = len(self.sync)
+        if self.absent:
+            n_sync = max(1, n_sync - len(self.absent))
         for f in frames:
             if f.device in self._recent:
                 self._recent[f.device].append(f)
@@ -73,7 +83,7 @@ class Aligner:
             self._latest[f.device] = f.counter
             if self._newest is None or f.t_device > self._newest:
                 self._newest = f.t_device
-            if len(slot) == n_sync:
+            if len(slot) >= n_sync:
                 del self._pending[f.counter]
                 out.append(self._make(f.counter, slot, True))
         return out
@@ -88,7 +98,8 @@ class Aligner:
         if self._newest is None:
             return []
         limit = self._newest - self.window_s
-        passed = min(self._latest.get(n, -1) for n in self.sync)
+        passed = min((self._latest.get(n, -1) for n in self.sync if n not in self.absent),
+                     default=-1)
         if self._ordered:
             # slots were created in counter order: the ones to expire are a prefix (the
             # usual case, no scan of every pending slot per dispatch)

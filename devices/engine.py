@@ -28,6 +28,16 @@ Alignment
     attached by device time: the latest frame no further than ``nearest_tol_s``
     from the set's time.
 
+Operator control (:meth:`Engine.control`, any thread)
+    ``disconnect`` closes one device on purpose and keeps it closed (the others keep
+    acquiring; sets it is missing from are emitted at once, incomplete), ``connect``
+    opens it again, ``restart`` closes and reopens it at once (no back-off wait).  The
+    requests are carried out by the device's own thread (a device is opened, read and
+    closed by one thread).  :meth:`Engine.link` says what the operator should see:
+    ``connected``, ``connecting``, ``reconnecting`` (the connection was lost or cannot
+    be made; retried), ``faulted`` (connected, not delivering) or ``disconnected`` (by
+    the operator, or the engine stopped); ``last_error`` keeps why.
+
 ``stop()`` ends every device thread and the dispatcher within ``stop_timeout``
 (default 1 s; ``shutdown_s``): reads time out every ``read_timeout`` and long waits
 inside drivers check ``Device.cancelled``.  Subscribers registered with
@@ -159,14 +169,26 @@ class Engine:
                  sync: Iterable[str] = (), nearest: Iterable[str] = (), align_window_s: float = 1.0,
                  nearest_tol_s: float = 0.1, read_timeout: float = 0.05,
                  retry_min_s: float = 0.1, retry_max_s: float = 2.0, stop_timeout: float = 1.0,
-                 max_events: int = 10000, on_stop: Iterable[Callable[[], Any]] = ()):
+                 max_events: int = 10000, on_stop: Iterable[Callable[[], Any]] = (),
+                 disabled: Iterable[str] = ()):
         self.devices = {d.name: d for d in devices}
+        #: devices the operator wants connected (``control``); the others stay closed
+        self.enabled = {n: n not in set(disabled) for n in self.devices}
+        self._requests: dict[str, str] = {}
+        self._ctl_lock = threading.Lock()
+        self._ctl_wake = {n: threading.Event() for n in self.devices}
+        self._lost = {n: False for n in self.devices}     # connection lost / cannot connect
+        self.last_error: dict[str, str] = {}
         cap = buffer_frames if isinstance(buffer_frames, Mapping) else {}
         self.rings = {n: Ring(int(cap.get(n, 4096) if cap else buffer_frames))
                       for n in self.devices}
         sync = [s for s in sync if s in self.devices]
         self.aligner = Aligner(sync, [n for n in nearest if n in self.devices], align_window_s,
                                nearest_tol_s) if len(sync) >= 1 else None
+        if self.aligner is not None:
+            for n, on in self.enabled.items():
+                if not on:
+                    self.aligner.set_absent(n)
         self.read_timeout = read_timeout
         self.retry = (retry_min_s, retry_max_s)
         self.stop_timeout = stop_timeout
@@ -221,6 +243,8 @@ class Engine:
         self.stopped_at = time.time()
         self._stopping.set()
         self._wake.set()
+        for ev in self._ctl_wake.values():
+            ev.set()
         deadline = t0 + self.stop_timeout
         for t in self._threads:
             t.join(max(0.0, deadline - time.monotonic()))
@@ -268,7 +292,12 @@ class Engine:
             c = dict(d.counters())
             c.update(self.counts[n])
             c.update(received=r.received, ring_dropped=r.dropped, in_ring=len(r),
-                     ring_high_water=r.high_water, state=d.state.value)
+                     ring_high_water=r.high_water, state=d.state.value,
+                     link=self.link(n), enabled=self.enabled[n])
+            if n in self.last_error:
+                c["last_error"] = self.last_error[n]
+            if "url" in d.params:
+                c["port"] = str(d.params["url"])
             out[n] = c
         eng = dict(self.engine_stats)
         if self.aligner is not None:
@@ -281,6 +310,68 @@ class Engine:
                 eng[f"subscriber.{q.name}.{k}"] = v
         out["engine"] = eng
         return out
+
+    # ------------------------------------------------------------------ operator control
+    CONTROLS = ("connect", "disconnect", "restart")
+
+    def control(self, name: str, action: str) -> None:
+        """``connect`` / ``disconnect`` / ``restart`` device ``name`` (see the module
+        docstring); returns at once, the device's thread carries it out within about
+        ``read_timeout``."""
+        if name not in self.devices:
+            raise ValueError(f"no device {name!r}; devices: {', '.join(self.devices)}")
+        if action not in self.CONTROLS:
+            raise ValueError(f"device action {action!r}: one of {', '.join(self.CONTROLS)}")
+        with self._ctl_lock:
+            self.enabled[name] = action != "disconnect"
+            self._requests[name] = action
+        if self.aligner is not None and hasattr(self.aligner, "set_absent"):
+            self.aligner.set_absent(name, action == "disconnect")
+        self._ctl_wake[name].set()
+
+    def link(self, name: str) -> str:
+        """What the operator sees of device ``name`` (module docstring)."""
+        d = self.devices[name]
+        if not self.enabled[name]:
+            return "disconnected"
+        running = self.started_at is not None and not self._stopping.is_set()
+        if d.state == State.STREAMING:
+            return "connected"
+        if d.state == State.FAULT:
+            return "faulted"
+        if not running:
+            return "disconnected"
+        return "reconnecting" if self._lost[name] else "connecting"
+
+    def _wait(self, d: Device, seconds: float) -> None:
+        """Sleep ``seconds`` unless the engine stops or the operator asks for something."""
+        ev = self._ctl_wake[d.name]
+        ev.wait(seconds)
+        ev.clear()
+
+    def _take_request(self, d: Device) -> bool:
+        """Carry out the operator's request for ``d`` (device thread); True when the
+        loop should go round again (the device is to stay closed)."""
+        with self._ctl_lock:
+            req = self._requests.pop(d.name, None)
+            enabled = self.enabled[d.name]
+        counts = self.counts[d.name]
+        if req is not None:
+            counts[f"operator_{req}"] += 1
+            if req in ("disconnect", "restart") and d.state not in (State.DISCONNECTED,
+                                                                     State.CLOSED):
+                d.close()                    # on purpose: not a loss
+            if req == "restart" or req == "connect":
+                self._lost[d.name] = False
+            d.emit("info", {"disconnect": "disconnected by the operator",
+                            "connect": "connect requested by the operator",
+                            "restart": "restart requested by the operator"}[req])
+        if not enabled:
+            if d.state not in (State.DISCONNECTED, State.CLOSED):
+                d.close()
+            self._wait(d, 0.5)
+            return True
+        return False
 
     # ------------------------------------------------------------------ threads
     def _queue_event(self, ev: Event) -> None:
@@ -295,36 +386,56 @@ class Engine:
         ring = self.rings[d.name]
         counts = self.counts[d.name]
         stopping = self._stopping
+        name = d.name
         while not stopping.is_set():
+            if self._requests or not self.enabled[name]:
+                req = self._requests.get(name)
+                if self._take_request(d):
+                    continue
+                if req in ("connect", "restart"):
+                    backoff = self.retry[0]       # the operator asked: try at once
             if d.state in (State.DISCONNECTED, State.CLOSED):
                 try:
                     d.open()
                     backoff = self.retry[0]
                     counts["connects"] += 1
+                    if self._lost[name]:
+                        counts["reconnects"] += 1
+                        d.emit("info", "connected again")
+                    self._lost[name] = False
+                    self.last_error.pop(name, None)
                 except DeviceError as exc:
                     counts["open_failures"] += 1
+                    self._lost[name] = True
+                    self.last_error[name] = f"cannot connect: {exc}"
                     d.emit("error", f"cannot connect: {exc}; retry in {backoff:.1f} s")
-                    stopping.wait(backoff)
+                    self._wait(d, backoff)
                     backoff = min(backoff * 2, self.retry[1])
                     continue
                 except Exception as exc:  # a driver bug: report and retry, never die silently
                     counts["driver_errors"] += 1
+                    self._lost[name] = True
+                    self.last_error[name] = f"open failed: {exc!r}"
                     d.emit("error", f"open failed: {exc!r}")
-                    stopping.wait(backoff)
+                    self._wait(d, backoff)
                     continue
             try:
                 frames = d.read(self.read_timeout)
             except DeviceError as exc:
                 counts["connection_lost"] += 1
+                self._lost[name] = True
+                self.last_error[name] = f"connection lost: {exc}"
                 d.emit("error", f"connection lost: {exc}")
-                stopping.wait(self.retry[0])      # a flapping port must not spin the CPU
+                self._wait(d, self.retry[0])      # a flapping port must not spin the CPU
                 continue
             except Exception as exc:
                 counts["driver_errors"] += 1
+                self._lost[name] = True
+                self.last_error[name] = f"read failed: {exc!r}"
                 d.emit("error", f"read failed: {exc!r}")
                 d._safe_close()
                 d._set_state(State.DISCONNECTED, "driver error")
-                stopping.wait(backoff)
+                self._wait(d, backoff)
                 continue
             if frames:
                 dropped = ring.put_many(frames)

@@ -184,6 +184,9 @@ class Rig:
         self.twins: list = []
         self.devices: list[Device] = []
         self._server = None
+        #: the devices the sim server process serves (its death takes them all)
+        self.server_devices: list[str] = []
+        self._link_dir: str | None = None
 
     def __enter__(self) -> "Rig":
         self.start()
@@ -200,6 +203,11 @@ class Rig:
         sim_boards = [d for d in self.cfg.devices if d.sim and d.type == "linecam"]
         sim_tilts = [d for d in self.cfg.devices if d.sim and d.type == "tilt"]
         urls: dict[str, str] = {}
+        if sim_tilts and self._link_dir is None:
+            # the simulated tilt port as a stable link (as /dev/serial/by-id): a twin that
+            # unplugs, or a sim server started again, comes back under the same name
+            import tempfile
+            self._link_dir = tempfile.mkdtemp(prefix="posemeter-sim-ports-")
         if not self.in_process and (sim_boards or sim_tilts):
             from devices.sim_server import spawn
             rates = {float(d.params.get("line_rate_hz", 2000.0)) for d in sim_boards} or {2000.0}
@@ -214,10 +222,13 @@ class Rig:
                                  mode=modes.pop(),
                                  tilt=sim_tilts[0].params.get("protocol", "bin68") if sim_tilts else "",
                                  seed=seed, epoch=self.epoch, scene=sim.get("scene", "simple"),
-                                 start_s=float(sim.get("start_s", 0.0)))
+                                 start_s=float(sim.get("start_s", 0.0)),
+                                 link_dir=self._link_dir,
+                                 tilt_name=sim_tilts[0].name if sim_tilts else "tilt")
             urls.update(self._server.info["boards"])
             if sim_tilts:
                 urls[sim_tilts[0].name] = self._server.info["tilt"]
+            self.server_devices = [d.name for d in sim_boards] + [d.name for d in sim_tilts[:1]]
         else:
             for d in sim_boards:
                 cam = d.name if d.name in self.scene.linecams else "1L"
@@ -230,7 +241,7 @@ class Rig:
             for d in sim_tilts:
                 ft = FakeInclinometer(d.params.get("protocol", "bin68"),
                                       int(d.params.get("address", 0)), self.scene,
-                                      seed=seed,
+                                      seed=seed, link_dir=self._link_dir,
                                       stream_hz=0.0 if float(d.params.get("poll_hz", 20)) > 0 else 20.0
                                       ).start()
                 self.twins.append(ft)
@@ -275,6 +286,35 @@ class Rig:
         if self._server is not None:
             self._server.close()
             self._server = None
+        if self._link_dir is not None:
+            import shutil
+            shutil.rmtree(self._link_dir, ignore_errors=True)
+            self._link_dir = None
+
+    # ------------------------------------------------------------------ twin supervision
+    def twin_faults(self) -> dict[str, str]:
+        """Simulated devices whose twin is gone, with why: every device of a sim server
+        process that ended (killed, crashed)."""
+        srv = self._server
+        why = srv.ended() if srv is not None else None
+        return {n: why for n in self.server_devices} if why else {}
+
+    def restart_twins(self) -> list[str]:
+        """Start a sim server process that ended again, on the same ports and tilt link
+        (the simulated hardware switched back on); the drivers' URLs follow if an
+        endpoint moved.  Returns the names of the devices it serves ([] if it ran)."""
+        srv = self._server
+        if srv is None or srv.alive():
+            return []
+        srv.respawn()
+        new = dict(srv.info["boards"])
+        tilts = [d.name for d in self.cfg.devices if d.sim and d.type == "tilt"]
+        if tilts and srv.info.get("tilt"):
+            new[tilts[0]] = srv.info["tilt"]
+        for d in self.devices:
+            if d.name in new and d.params["url"] != new[d.name]:
+                d.params.update({"url": new[d.name]})
+        return list(self.server_devices)
 
     def engine(self, **overrides):
         from devices.engine import Engine

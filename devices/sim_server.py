@@ -11,6 +11,11 @@ epoch and one scene; prints one JSON line ``{"epoch": e, "boards": {name: url},
 or ``--max-seconds`` have passed.  Lines on standard input control it:
 ``inject NAME KIND N`` queues a fault on a board (see ``FakeLineBoard.inject``),
 ``stats`` prints every board's counters as one JSON line.  :func:`spawn` does this from Python.
+
+A server that ended (killed, as a powered-off instrument) is started again by
+:meth:`Spawned.respawn` on the same endpoints: ``--ports`` gives each board its old port,
+``--link-dir`` keeps the tilt sensor's port a stable symbolic link (as
+``/dev/serial/by-id`` links are), so the drivers find their devices where they were.
 """
 
 from __future__ import annotations
@@ -39,6 +44,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--scene", default="simple", choices=("simple", "core"))
     p.add_argument("--start-s", type=float, default=0.0, help="scene time at the epoch (s)")
     p.add_argument("--max-seconds", type=float, default=3600.0)
+    p.add_argument("--ports", default="", help="the boards' TCP ports, in order (0: any)")
+    p.add_argument("--link-dir", default="", help="the tilt port as a link in this folder")
+    p.add_argument("--tilt-name", default="tilt", help="the tilt sensor's name for inject")
     a = p.parse_args(argv)
     # Ctrl-C in the terminal reaches the whole process group: the parent stops us by
     # closing our standard input, after its own clean shutdown
@@ -49,14 +57,19 @@ def main(argv: list[str] | None = None) -> int:
     specs = [(w.split(":")[0], int(w.split(":")[1]) if ":" in w else i)
              for i, w in enumerate(x for x in a.boards.split(",") if x)]
     names = [n for n, _ in specs]
+    ports = [int(x) for x in a.ports.split(",") if x] if a.ports else []
+    ports += [0] * (len(specs) - len(ports))
     boards = [FakeLineBoard(cid, n if n in scene.linecams else "1L", scene, epoch=epoch,
-                            line_rate_hz=a.rate, mode=a.mode, seed=a.seed).start()
-              for n, cid in specs]
-    tilt = FakeInclinometer(a.tilt, scene=scene, seed=a.seed).start() if a.tilt else None
+                            line_rate_hz=a.rate, mode=a.mode, seed=a.seed, port=port).start()
+              for (n, cid), port in zip(specs, ports)]
+    tilt = FakeInclinometer(a.tilt, scene=scene, seed=a.seed,
+                            link_dir=a.link_dir or None).start() if a.tilt else None
     print(json.dumps({"epoch": epoch, "boards": {n: b.url for n, b in zip(names, boards)},
                       "tilt": tilt.path if tilt else None}), flush=True)
     done = threading.Event()
     by_name = dict(zip(names, boards))
+    if tilt is not None:
+        by_name[a.tilt_name] = tilt
 
     def control() -> None:
         # "inject NAME KIND N" queues a fault; "stats" prints every board's counters
@@ -65,7 +78,8 @@ def main(argv: list[str] | None = None) -> int:
             if len(words) == 4 and words[0] == "inject" and words[1] in by_name:
                 by_name[words[1]].inject(words[2], float(words[3]))
             elif words == ["stats"]:
-                print(json.dumps({n: dict(b.stats) for n, b in by_name.items()}), flush=True)
+                print(json.dumps({n: dict(b.stats) for n, b in by_name.items()
+                                  if n in names}), flush=True)
         done.set()
 
     threading.Thread(target=control, daemon=True).start()
@@ -78,10 +92,38 @@ def main(argv: list[str] | None = None) -> int:
 
 
 class Spawned:
-    """A running sim server: ``info`` is its JSON line; ``close()`` ends it."""
+    """A running sim server: ``info`` is its JSON line; ``close()`` ends it;
+    ``respawn()`` starts it again (same endpoints) after it ended."""
 
-    def __init__(self, proc: subprocess.Popen, info: dict):
-        self.proc, self.info = proc, info
+    def __init__(self, proc: subprocess.Popen, info: dict, cmd: list[str] | None = None):
+        self.proc, self.info, self.cmd = proc, info, cmd
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def ended(self) -> str | None:
+        """Why the server is not running (``None`` while it runs)."""
+        code = self.proc.poll()
+        if code is None:
+            return None
+        how = f"killed by signal {-code}" if code < 0 else f"ended with exit code {code}"
+        return f"simulator process (pid {self.proc.pid}) {how}"
+
+    def respawn(self) -> "Spawned":
+        """Start the server again on the same ports and tilt link (it must have ended);
+        ``info`` and ``proc`` are the new server's."""
+        if self.alive():
+            return self
+        self.proc.wait()
+        cmd = list(self.cmd or [])
+        ports = ",".join(u.rsplit(":", 1)[1] for u in self.info["boards"].values())
+        if "--ports" in cmd:
+            i = cmd.index("--ports")
+            del cmd[i:i + 2]
+        cmd += ["--ports", ports]
+        new = _start(cmd)
+        self.proc, self.info = new.proc, new.info
+        return self
 
     def inject(self, board: str, kind: str, n: float = 1) -> None:
         self.proc.stdin.write(f"inject {board} {kind} {n}\n")
@@ -104,7 +146,8 @@ class Spawned:
 
 def spawn(boards: list[str], rate: float = 2000.0, mode: str = "raw", tilt: str = "",
           seed: int = 0, epoch: float | None = None, max_seconds: float = 3600.0,
-          scene: str = "simple", start_s: float = 0.0) -> Spawned:
+          scene: str = "simple", start_s: float = 0.0, link_dir: str | None = None,
+          tilt_name: str = "tilt") -> Spawned:
     cmd = [sys.executable, "-m", "devices.sim_server", "--boards", ",".join(boards),
            "--rate", str(rate), "--mode", mode, "--seed", str(seed),
            "--max-seconds", str(max_seconds), "--scene", scene, "--start-s", repr(start_s)]
@@ -112,12 +155,18 @@ def spawn(boards: list[str], rate: float = 2000.0, mode: str = "raw", tilt: str 
         cmd += ["--tilt", tilt]
     if epoch is not None:
         cmd += ["--epoch", repr(epoch)]
+    if link_dir:
+        cmd += ["--link-dir", str(link_dir), "--tilt-name", tilt_name]
+    return _start(cmd)
+
+
+def _start(cmd: list[str]) -> Spawned:
     proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     line = proc.stdout.readline()
     if not line:
         proc.wait()
         raise RuntimeError("the simulated device server did not start")
-    return Spawned(proc, json.loads(line))
+    return Spawned(proc, json.loads(line), cmd)
 
 
 if __name__ == "__main__":

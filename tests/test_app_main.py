@@ -52,7 +52,7 @@ def test_far_segment_live_and_recorded(window, qtbot, tmp_path):
     assert np.all(np.abs(w.dashboard.pos_stats.mean) < 50)
     w._poll_stats()
     assert w.frames_delivered > 1000
-    assert w.panels["1L"].state == "streaming"
+    assert w.panels["1L"].state == "connected"
     stop_s = w.stop()
     assert stop_s < 1.0
     assert not w.acq.running and w.acq.recording is None
@@ -73,13 +73,13 @@ def test_closing_the_window_stops_the_engine(qtbot):
     w.start()
     qtbot.waitUntil(lambda: w.dashboard.samples > 0, timeout=15000)
     assert w.acq.alive and w.acq.running        # the engine runs in the worker process
-    # a board that stalls (no frame for its stall_timeout_s, 1 s) shows as "fault" on its
+    # a board that stalls (no frame for its stall_timeout_s, 1 s) shows as "faulted" on its
     # panel, then recovers; the twins run in-process or in a sim server process
     panel = w.panels["2R"]
-    qtbot.waitUntil(lambda: panel.state == "streaming", timeout=5000)
+    qtbot.waitUntil(lambda: panel.state == "connected", timeout=5000)
     assert w.acq.inject("2R", "stall", 1.6)       # sim server or in-process twin
-    qtbot.waitUntil(lambda: panel.state == "fault", timeout=6000)
-    qtbot.waitUntil(lambda: panel.state == "streaming", timeout=8000)
+    qtbot.waitUntil(lambda: panel.state == "faulted", timeout=6000)
+    qtbot.waitUntil(lambda: panel.state == "connected", timeout=8000)
     w.close()
     assert w.close_stop_s is not None and w.close_stop_s < 1.0
     assert not w.acq.running and not _engine_threads()

@@ -85,7 +85,7 @@ def test_killed_worker_is_a_fault_and_the_recording_stays_readable(qtbot, tmp_pa
         qtbot.waitUntil(lambda: w.worker_fault is not None, timeout=5000)
         assert "died" in w.worker_fault and "-9" in w.worker_fault
         assert "FAULT" in w.status.text() and "readable" in w.status.text()
-        assert all(p.state == "fault" for p in w.panels.values())
+        assert all(p.state == "faulted" for p in w.panels.values())
         assert w.act_start.isEnabled() and not w.act_stop.isEnabled()
         assert "FAULT" in w.events.toPlainText()
         s = read_session(path, streams="1d")
