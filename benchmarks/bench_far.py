@@ -14,9 +14,9 @@ calibration refinements over many simulated rigs (Table 1 / check points).
 from __future__ import annotations
 
 import os
-import time
 
 import numpy as np
+from benchtime import best, best_wall
 from scipy.optimize import curve_fit, least_squares
 
 from core.far.chain import locate_lines
@@ -29,19 +29,14 @@ from core.stats import position_stats
 
 def _best(fn, repeat=3):
     """Best wall-clock time of ``repeat`` runs."""
-    return _best2(fn, repeat)[0]
+    return best_wall(fn, repeat)
 
 
 def _best2(fn, repeat=3):
     """Best (wall-clock, CPU) times of ``repeat`` runs (CPU time is what a shared,
     oversubscribed machine does not distort)."""
-    w, c = [], []
-    for _ in range(repeat):
-        t0, c0 = time.perf_counter(), time.process_time()
-        fn()
-        w.append(time.perf_counter() - t0)
-        c.append(time.process_time() - c0)
-    return min(w), min(c)
+    t = best(fn, repeat)
+    return t.wall_s, t.cpu_s
 
 
 def _load() -> str:

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +21,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 import cv2  # noqa: E402
+from benchtime import best  # noqa: E402
 
 from core.geometry.camera import project  # noqa: E402
 from core.geometry.rotation import angle_between, euler_to_matrix, matrix_to_euler  # noqa: E402
@@ -58,12 +58,8 @@ def _best(fn, repeat=1):
     """Best-of-``repeat`` CPU time of this process (s) and the result.  CPU time, not
     wall-clock: the benchmark machine is shared, and every candidate here runs on one
     core (OpenCV is set to one thread)."""
-    best = np.inf
-    for _ in range(repeat):
-        t0 = time.process_time()
-        out = fn()
-        best = min(best, time.process_time() - t0)
-    return best, out
+    t = best(fn, repeat)
+    return t.cpu_s, t.result
 
 
 def bench_pose(n=100_000):

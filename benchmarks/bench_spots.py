@@ -9,15 +9,11 @@ import os
 import time
 
 import numpy as np
+from benchtime import best_cpu
 
 
 def _cpu(fn, repeat: int = 2) -> float:
-    best = float("inf")
-    for _ in range(repeat):
-        t0 = time.process_time()
-        fn()
-        best = min(best, time.process_time() - t0)
-    return best
+    return best_cpu(fn, repeat)
 
 
 def run() -> str:

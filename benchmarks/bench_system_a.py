@@ -6,15 +6,11 @@ from __future__ import annotations
 import time
 
 import numpy as np
+from benchtime import best_wall
 
 
 def _best(fn, repeat=3):
-    best = float("inf")
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
+    return best_wall(fn, repeat)
 
 
 def run() -> str:

@@ -37,6 +37,7 @@ def _load(topic: str):
     spec = importlib.util.spec_from_file_location(f"bench_{topic}", path)
     mod = importlib.util.module_from_spec(spec)
     sys.path.insert(0, str(HERE.parent))
+    sys.path.insert(0, str(HERE))  # benchtime, as when a bench_*.py runs as a script
     spec.loader.exec_module(mod)
     return mod
 
