@@ -193,7 +193,8 @@ class DeviceControl(QWidget):
             b.setToolTip(tips[act])
             b.clicked.connect(lambda _=False, a=act: self.command(a))
             row.addWidget(b)
-        self.enabled = True
+        self.enabled = name not in getattr(acq, "disabled", ())
+        self._buttons_for(self.enabled)
         self.last_reply: str = ""
         # ---------------------------------------------------------------- the form
         lay = QVBoxLayout(self)

@@ -172,15 +172,15 @@ def test_a_parameter_reaches_the_twin_and_a_bad_value_is_refused(qtbot):
         c = w.controls["1L"]
         p, ed = c.editors["exposure_us"]
         assert p.unit == "us" and ed.text() == "100"
-        before = _amplitudes(w, qtbot, "1L")
+        # the target comes closer (the LEDs brighten as 1/Z²): every comparison is
+        # between measurements taken one after the other
+        before = _amplitudes(w, qtbot, "1L", 8)
         ed.setText("50")
         qtbot.mouseClick(c.apply_button, qtbot_button())
         assert c.result.text() == "applied: exposure_us = 50 us"
         assert w.acq.devices["1L"].params["exposure_us"] == 50
-        qtbot.wait(500)                      # frames exposed before the change drain out
-        after = _amplitudes(w, qtbot, "1L")
-        ratio = np.median(after) / np.median(before)
-        assert 0.4 < ratio < 0.6, (before, after)       # the twin's signal halved
+        qtbot.wait(300)                      # frames exposed before the change drain out
+        half = _amplitudes(w, qtbot, "1L", 8)
 
         # out of range: refused with the driver's reason, nothing changes on the board
         ed.setText("0")
@@ -192,11 +192,18 @@ def test_a_parameter_reaches_the_twin_and_a_bad_value_is_refused(qtbot):
         ed.setText("lots")
         qtbot.mouseClick(c.apply_button, qtbot_button())
         assert c.result.text().startswith("refused: 1L.exposure_us: 'lots' is not a number")
-        ed.setText("50")
+        still = _amplitudes(w, qtbot, "1L", 8)
+        ed.setText("100")
+        qtbot.mouseClick(c.apply_button, qtbot_button())
+        assert c.result.text() == "applied: exposure_us = 100 us"
+        qtbot.wait(300)
+        full = _amplitudes(w, qtbot, "1L", 8)
+        # the twin's signal halved at 50 us and stayed so after the refused values
+        ratio = np.median(half) / (0.5 * (np.median(before) + np.median(full)))
+        assert 0.4 < ratio < 0.6, (before, half, full)
+        assert 0.4 < np.median(still) / np.median(full) < 0.6, (still, full)
         mode = c.editors["mode"][1]
         assert [mode.itemText(i) for i in range(mode.count())] == ["raw", "peaks"]
-        again = _amplitudes(w, qtbot, "1L", 6)
-        assert 0.4 < np.median(again) / np.median(before) < 0.6
     finally:
         w.close()
 
