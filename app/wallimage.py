@@ -5,10 +5,12 @@
 on a dark, slightly noisy wall, at the true (distorted) pixel positions, plus the
 smaller marks of the extra straight lines (plumb line, string) for collinear sets.
 
-:func:`refine_click` turns an operator's click into a sub-pixel feature position:
-the intensity-weighted centroid (background = the window's median, negative parts
-clipped) in a small window around the click, re-centred a few times so that a
-click a few pixels off still converges on the dot.
+:func:`refine_click` turns an operator's click into a sub-pixel feature position: the
+core's mark fit (:func:`core.system_a.gaussfit.fit_mark`: a rotated elliptical Gaussian
+on a tilted-plane background, neighbouring marks, plumb-line dots and lines left out by
+their residuals).  :func:`refine_centroid`, the intensity-weighted centroid it replaced,
+stays for comparison (``tools/wallclick_accuracy.py --method centroid``: 0.5 px RMS on
+the textured, lamp-lit wall against the fit's few hundredths).
 """
 
 from __future__ import annotations
@@ -49,7 +51,21 @@ def simulated_wall_image(wall, sigma_px: float = 2.0, seed: int = 0) -> np.ndarr
                        seed=seed)
 
 
-def refine_click(img, u: float, v: float, half: int = 6, iterations: int = 4) -> tuple[float, float]:
+def refine_click(img, u: float, v: float, half: int = 6) -> tuple[float, float]:
+    """Sub-pixel position of the mark near ``(u, v)`` px: the brightest blob within
+    ``half`` px of the click, fitted (:func:`core.system_a.gaussfit.fit_mark`).  When
+    the fit fails (no mark: blank wall, a flat image) the centroid's answer
+    (:func:`refine_centroid`) is returned, which is the click itself where the window
+    holds no signal; the wizard's mark test then refuses it."""
+    from core.system_a.gaussfit import fit_mark
+    f = fit_mark(np.asarray(img), u, v, search=half)
+    if f.ok and abs(f.u - u) <= half + 1.5 and abs(f.v - v) <= half + 1.5:
+        return f.u, f.v
+    return refine_centroid(img, u, v, half=half)
+
+
+def refine_centroid(img, u: float, v: float, half: int = 6,
+                    iterations: int = 4) -> tuple[float, float]:
     """Sub-pixel position of the dot near ``(u, v)`` px: intensity-weighted centroid in a
     ``(2·half+1)²`` window, background (window median) removed; the window follows the
     centroid for ``iterations`` passes.  Returns the click unchanged when the window

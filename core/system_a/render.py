@@ -323,6 +323,26 @@ def render_wall_run(sim, wall_index: int, look: WallLook = WallLook(), seed: int
     return r.render_sequence(tr.uv, tr.cov, tr.peak), tr, r
 
 
+def grabbed_frame(sim, wall_index: int, seed: int = 0, rng=None, clear_px: float = 25.0,
+                  read_noise_dn: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
+    """One 8-bit frame of wall ``wall_index`` as the wall-camera twin shows it (the look
+    of ``devices.wallcam.wall_renderer``: read noise ``read_noise_dn`` DN, texture seed
+    ``seed + 101·wall``) with the two laser spots of a sample of the sweep (drawn by
+    ``rng``) that keeps them ``clear_px`` from every feature mark — the frame an operator
+    grabs for the nine-point wizard — and the marks' exact centres ``(9, 2)`` px."""
+    w = sim.walls[wall_index]
+    marks = wall_marks(w)
+    look = WallLook(bits=8, read_noise=read_noise_dn / 255.0, n_noise=1)
+    r = WallRenderer(w.camera, marks, look, seed=seed + 101 * wall_index)
+    tr = beam_spots(sim, wall_index)
+    rng = np.random.default_rng(seed) if rng is None else rng
+    for k in rng.permutation(len(tr.uv)):
+        d = np.hypot(*(tr.uv[k][:, None] - marks.features[None]).transpose(2, 0, 1))
+        if d.min() > clear_px:
+            return r.render(int(k), tr.uv[k], tr.cov[k], tr.peak[k]), marks.features
+    return r.render(0, tr.uv[0], tr.cov[0], np.zeros(2)), marks.features
+
+
 def write_wall_image_files(sim, out, n_frames: int, look: WallLook = WallLook(),
                            seed: int = 0) -> tuple[dict, dict]:
     """Render the first ``n_frames`` samples of a simulated run for both walls and write

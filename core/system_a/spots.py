@@ -47,6 +47,7 @@ import cv2
 import numpy as np
 
 from core.system_a.gaussfit import fit_batch, inverse_cov, shape_of
+from core.system_a.gaussfit import window as _window
 from core.system_a.wallbg import StaticWall
 
 
@@ -111,21 +112,6 @@ def estimate_noise(img) -> float:
     s = np.asarray(img)[::4, ::2].astype(np.float32)
     d = s[:, 1::2][:, : s.shape[1] // 2] - s[:, 0::2][:, : s.shape[1] // 2]
     return float(1.4826 * np.median(np.abs(d - np.median(d))) / np.sqrt(2)) + 1e-6
-
-
-def _window(img, cu: int, cv: int, h: int):
-    """(2h+1)² window centred on pixel (cu, cv), zero-padded outside the image, and its
-    in-image mask."""
-    H, W = img.shape
-    n = 2 * h + 1
-    z = np.zeros((n, n), np.float32)
-    m = np.zeros((n, n), bool)
-    u0, v0 = cu - h, cv - h
-    a0, a1, b0, b1 = max(u0, 0), min(u0 + n, W), max(v0, 0), min(v0 + n, H)
-    if a0 < a1 and b0 < b1:
-        z[b0 - v0:b1 - v0, a0 - u0:a1 - u0] = img[b0:b1, a0:a1]
-        m[b0 - v0:b1 - v0, a0 - u0:a1 - u0] = True
-    return z, m
 
 
 class SpotTracker:
