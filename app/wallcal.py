@@ -727,6 +727,12 @@ class WallCalibrationWizard(QWidget):
         if mk.refused:
             self._say(f"Click at ({u:.1f}, {v:.1f}) px refused — {mk.refused}.")
             return None
+        taken = self._taken_by(mk.u, mk.v, collinear)
+        if taken:
+            self._say(f"Click at ({u:.1f}, {v:.1f}) px refused — that mark is {taken} already "
+                      "(two points cannot share a pixel): click the point's own mark, or "
+                      "delete the other first.")
+            return None
         if collinear:
             p = self._collinear_point(mk.u, mk.v)
             self.undo_stack.push(_Do(self, f"collinear point {p.label}",
@@ -747,6 +753,24 @@ class WallCalibrationWizard(QWidget):
             f"Next: {m.ids[nxt]}." if nxt is not None else "All features placed."), GREEN)
         self.refresh()
         return mk.u, mk.v
+
+    def _taken_by(self, u: float, v: float, collinear: bool) -> str | None:
+        """The point already placed on the mark at ``(u, v)`` (within the core's
+        :data:`core.system_a.crossratio.MIN_SEPARATION_PX` × 1.5): a feature other than
+        the selected row, or, in collinear mode, a point of the same set."""
+        from core.system_a.crossratio import MIN_SEPARATION_PX
+        m, tol = self.model, 1.5 * MIN_SEPARATION_PX
+        if collinear:
+            label = self._collinear_point(u, v).label
+            for k, p in enumerate(m.collinear):
+                if p.label == label and np.hypot(p.u - u, p.v - v) < tol:
+                    return f"point {k + 1} of set {label!r}"
+            return None
+        r = self.features.currentRow()
+        for k in np.flatnonzero(m.placed):
+            if k != r and np.hypot(*(m.uv[k] - (u, v))) < tol:
+                return m.ids[k]
+        return None
 
     def _collinear_point(self, u: float, v: float) -> CollinearPoint:
         label, X, Y = self.set_name.text().strip() or "set", float("nan"), float("nan")

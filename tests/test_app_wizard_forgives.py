@@ -182,11 +182,14 @@ def test_expected_positions_are_shown_once_three_features_are_placed(wizard):
 def test_a_wrong_click_is_named_after_the_calibration(wizard, qtbot):
     w = wizard
     uv = true_uv(w)
-    for u, v in uv:
-        w.place(u, v)
     m = w.model
+    for i, (u, v) in enumerate(uv):
+        if i != 6:                                    # F7 not placed yet
+            w.features.setCurrentCell(i, 4)
+            w.place(u, v)
     ids = m.ids
-    # F6 clicked on the dot of F7 (the operator mixed them up)
+    # F6 clicked on the dot of F7 (the operator mixed them up; F7's mark is still free,
+    # so the click itself is not refused)
     w.features.setCurrentCell(5, 4)
     assert w.place(*uv[6]) is not None
     calibrated(qtbot, w)
@@ -194,8 +197,38 @@ def test_a_wrong_click_is_named_after_the_calibration(wizard, qtbot):
     assert f"look at {ids[5]}" in text, text
     # and a good calibration names nobody
     m.set_uv(5, uv[5], amplitude=1.0)
+    m.set_uv(6, uv[6], amplitude=1.0)
     calibrated(qtbot, w)
     assert w.error is None and "look at" not in w.summary.text()
+
+
+def test_a_mark_already_placed_is_refused_for_another_point_naming_it(wizard, qtbot):
+    """Two points on one mark would share a pixel (the cross ratio divides by zero): the
+    click is refused with the point that has it; pixels typed in anyway are refused by
+    the calibration, naming both."""
+    w = wizard
+    uv = true_uv(w)
+    m = w.model
+    click(qtbot, w, *uv[0])
+    assert m.placed[0] and w.features.currentRow() == 1
+    click(qtbot, w, uv[0, 0] + 2, uv[0, 1] - 1)          # F1's mark again, for F2
+    assert not m.placed[1]
+    assert "refused" in w.hint.text() and f"that mark is {m.ids[0]} already" in w.hint.text()
+    w.features.setCurrentCell(0, 4)                      # F1 itself may be clicked again
+    assert w.place(*uv[0]) is not None
+    w.mode_collinear.setChecked(True)                    # a collinear point twice
+    _lab, _, lxy = w.sim_wall.collinear_sets[0]
+    pu, pv = w.sim_wall.camera.project(lxy)[0]
+    click(qtbot, w, pu, pv)
+    click(qtbot, w, pu + 1, pv + 1)
+    assert len(m.collinear) == 1 and "point 1 of set" in w.hint.text()
+    w.mode_collinear.setChecked(False)
+    m.collinear = []
+    for i in range(9):
+        m.set_uv(i, uv[i], amplitude=1.0)
+    m.set_uv(2, uv[1], amplitude=1.0)                    # typed into the table
+    calibrated(qtbot, w)
+    assert w.error is not None and f"{m.ids[1]} and {m.ids[2]} are at the same pixel" in w.error
 
 
 def test_a_failed_calibration_names_the_point_and_the_bar_is_not_full(wizard, qtbot):

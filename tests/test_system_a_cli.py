@@ -184,6 +184,12 @@ def _bad_cases(simdir, tmp_path):
         p2[0] = lines[r1].split(",")[0]
         return [",".join(p2) if j == r2 else ln for j, ln in enumerate(lines)]
 
+    def shared_pixel(lines):        # F2 given F1's pixels (one mark clicked twice)
+        r1, r2 = hdr(lines, 1), hdr(lines, 2)
+        p1, p2 = lines[r1].split(","), lines[r2].split(",")
+        p2[1:3] = p1[1:3]
+        return [",".join(p2) if j == r2 else ln for j, ln in enumerate(lines)]
+
     spots_bad = tmp_path / "spots_bad.csv"
     spots_bad.write_text("t,spot,u,v\n0,1,10,10\n0,5,20,20\n")
     spots_dup = tmp_path / "spots_dup.csv"
@@ -209,6 +215,8 @@ def _bad_cases(simdir, tmp_path):
         "missing column": (["calibrate", "plane", feat(drop_x), "--image-size", W, H], "missing column X"),
         "NaN": (["calibrate", "plane", feat(nan_u), "--image-size", W, H], "finite number"),
         "duplicate id": (["calibrate", "plane", feat(dup_id), "--image-size", W, H], "duplicate point id"),
+        "shared pixel": (["calibrate", "plane", feat(shared_pixel), "--image-size", W, H],
+                         "wall1-F1 and wall1-F2 are at the same pixel"),
         "too few points": (["calibrate", "plane", feat(lambda ls: ls[:hdr(ls, 0) + 4]),
                             "--image-size", W, H], "at least"),
         "collinear features": (["calibrate", "plane", feat(lambda ls: [ls[hdr(ls, 0)]] + [
@@ -237,7 +245,7 @@ def _bad_cases(simdir, tmp_path):
 
 
 # "negative sigma" is refused while parsing (usage + error line): tests/test_cli_options.py
-CASES = ["missing file", "missing column", "NaN", "duplicate id", "too few points",
+CASES = ["missing file", "missing column", "NaN", "duplicate id", "shared pixel", "too few points",
          "collinear features", "no collinear set", "outside image",
          "invalid json", "not a plane camera", "parallel beams", "missing z4",
          "no solvable sample", "spot out of range", "duplicate spot", "unknown camera",

@@ -393,3 +393,36 @@ def test_read_survey_leaves_unextracted_pixels_nan_and_names_bad_cells(tmp_path)
     p.write_text("id,X,Y\nA,0,0\nA,1,1\n")
     with pytest.raises(InputError, match="duplicate point id 'A'"):
         read_survey(str(p))
+
+
+def test_two_points_at_one_pixel_are_refused_naming_both_not_a_division_by_zero():
+    """Cross ratios of coincident image points divide by zero (a RuntimeWarning and NaN
+    residuals before): the features and the collinear sets are checked first."""
+    import warnings
+
+    from core.io.errors import InputError
+    from core.system_a.chain import calibrate_wall
+    from core.system_a.crossratio import CollinearSet, estimate_k1
+    from core.system_a.planecal import Features, parse_lines
+    from core.system_a.sim import simulate_beams
+
+    w = simulate_beams(0).walls[0]
+    lines = tuple(parse_lines(s) for s in w.feature_lines)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for a, b in ((0, 1), (1, 2), (0, 3)):
+            uv = w.feature_uv.copy()
+            uv[b] = uv[a] + 0.3
+            with pytest.raises(InputError, match=f"{w.feature_ids[a]} and {w.feature_ids[b]} "
+                               "are at the same pixel"):
+                calibrate_wall(Features(np.asarray(w.feature_ids), uv, w.feature_xy, lines),
+                               (1280, 1024))
+        lab, luv, lxy = w.collinear_sets[0]
+        luv = luv.copy()
+        luv[2] = luv[1]
+        with pytest.raises(InputError, match=f"collinear set '{lab}': point 2 and point 3"):
+            estimate_k1([CollinearSet(lab, luv, lxy)], (639.5, 511.5))
+        extra = [CollinearSet(lab, luv, lxy)]
+        with pytest.raises(InputError, match="point 2 and point 3 are at the same pixel"):
+            calibrate_wall(Features(np.asarray(w.feature_ids), w.feature_uv, w.feature_xy, lines),
+                           (1280, 1024), extra_sets=extra)

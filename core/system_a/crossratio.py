@@ -91,9 +91,35 @@ def _quadruples(sets: Sequence[CollinearSet]):
     return np.asarray(uvs), np.asarray(xys)
 
 
+#: two image points closer than this (px) are taken as one mark clicked twice
+MIN_SEPARATION_PX = 1.0
+
+
+def check_distinct_pixels(uv, names: Sequence[str], what: str, file: str | None = None,
+                          min_px: float = MIN_SEPARATION_PX) -> None:
+    """Refuse two image points of ``uv`` (n, 2) px closer than ``min_px``: distinct
+    surveyed points cannot share a pixel (one mark clicked for two points), and the
+    cross ratio of coincident points divides by zero.  The error names both points
+    (``names``) and where they are."""
+    uv = np.asarray(uv, float)
+    if len(uv) < 2:
+        return
+    d = np.hypot(uv[:, None, 0] - uv[None, :, 0], uv[:, None, 1] - uv[None, :, 1])
+    d[np.tril_indices(len(uv))] = np.inf
+    d[~np.isfinite(d)] = np.inf
+    i, j = np.unravel_index(int(np.argmin(d)), d.shape)
+    if d[i, j] < min_px:
+        raise InputError(f"{what} {names[i]} and {names[j]} are at the same pixel "
+                         f"(({uv[i, 0]:.2f}, {uv[i, 1]:.2f}) and ({uv[j, 0]:.2f}, "
+                         f"{uv[j, 1]:.2f}) px, {d[i, j]:.2f} px apart; distinct points need "
+                         f"≥ {min_px:g} px): one mark was taken for both — give each point "
+                         "the pixels of its own mark", file)
+
+
 def validate_sets(sets: Sequence[CollinearSet], file: str | None = None,
                   tol_mm: float = 1e-3) -> None:
-    """Refuse sets with fewer than 4 points, repeated points, or plane points off a line."""
+    """Refuse sets with fewer than 4 points, repeated points (plane or image), or plane
+    points off a line."""
     if not sets:
         raise InputError("no collinear set of 4 or more points; the nine-point layout needs "
                          "three lines of four points (column 'lines' or --collinear)", file)
@@ -116,6 +142,8 @@ def validate_sets(sets: Sequence[CollinearSet], file: str | None = None,
         if np.min(np.diff(pos)) < 1e-6 * max(span, 1.0):
             raise InputError(f"collinear set {s.label!r} repeats a point; 4 distinct points "
                              "are needed", file)
+        check_distinct_pixels(s.uv, [f"point {k + 1}" for k in range(len(xy))],
+                              f"collinear set {s.label!r}:", file)
 
 
 def estimate_k1(sets: Sequence[CollinearSet], center, form: str = "line",

@@ -29,7 +29,12 @@ from scipy.optimize import least_squares
 from core.geometry import distortion, homography
 from core.io.errors import InputError
 from core.system_a import tsai
-from core.system_a.crossratio import CollinearSet, estimate_k1, validate_sets
+from core.system_a.crossratio import (
+    CollinearSet,
+    check_distinct_pixels,
+    estimate_k1,
+    validate_sets,
+)
 
 METHODS = ("tsai", "homography", "joint", "opencv")
 #: used when no check points are given: the joint ML fit had the lowest worst-case
@@ -283,6 +288,7 @@ def calibrate_plane(features: Features, image_size: Sequence[int], *,
         raise InputError(f"feature {features.ids[outside[0]]} at ({uv[outside[0], 0]:g}, "
                          f"{uv[outside[0], 1]:g}) px lies outside the {W}×{Hh} image; check "
                          "--image-size", file)
+    check_distinct_pixels(uv, [str(i) for i in features.ids], "features", file)
     sets = features.collinear_sets() + list(extra_sets)
     try:
         validate_sets(sets)
