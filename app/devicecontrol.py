@@ -107,6 +107,22 @@ class FaultMonitor:
         self.faults: dict[str, str] = {}
         #: device → the twin process fault behind its fault (one cause, many devices)
         self.causes: dict[str, str] = {}
+        #: retry events not listed while the device's fault is shown (per device)
+        self.retries: dict[str, int] = {}
+
+    def quiet(self, ev) -> bool:
+        """True for an engine retry event of a device whose fault is already shown
+        (``cannot connect … retry in``, ``connecting`` churn): Events lists the alarm and
+        the recovery, not every attempt in between (counted in ``retries``)."""
+        if ev.device not in self.faults:
+            return False
+        m = ev.message
+        churn = (ev.kind == "error" and m.startswith("cannot connect")) or (
+            ev.kind == "state" and (m.startswith("disconnected -> connecting")
+                                    or m.startswith("connecting -> disconnected")))
+        if churn and ev.kind == "error":
+            self.retries[ev.device] = self.retries.get(ev.device, 0) + 1
+        return churn
 
     def update(self, stats: dict, running: bool) -> list[tuple[str, str, str]]:
         now: dict[str, str] = {}
@@ -127,8 +143,10 @@ class FaultMonitor:
             if name not in now:
                 c = stats.get(name) or {}
                 how = c.get("link", "stopped") if running else "acquisition stopped"
+                n = self.retries.pop(name, 0)
+                tries = f"; {n} reconnect attempt(s) before, not listed" if n else ""
                 out.append((name, "info", f"{device_label(self.kinds[name], name)}: "
-                                          f"recovered ({how})"))
+                                          f"recovered ({how}){tries}"))
         self.faults, self.causes = now, causes
         return out
 

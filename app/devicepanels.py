@@ -110,6 +110,10 @@ class DevicePanel(QWidget):
             if state == "disconnected" and self._enabled and self.state not in (
                     "disconnected", "closed"):
                 state = "reconnecting"        # lost, not asked for: the engine retries
+        if self.control is not None and state != self.state and self.frame is not None and \
+                state in ("reconnecting", "faulted", "disconnected"):
+            self.info.setText(f"{state}: no new frames — the last one received "
+                              f"(frame {self.frame.counter}) is shown")
         self.state = state
         self.state_label.setText(state)
         self.state_label.setStyleSheet(f"color: {STATE_COLORS.get(state, '#000')}")

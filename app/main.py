@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 
 from PySide6.QtCore import QTimer
-from PySide6.QtGui import QAction, QFont
+from PySide6.QtGui import QAction, QColor, QFont
 from PySide6.QtWidgets import (
     QApplication,
     QCheckBox,
@@ -201,6 +201,9 @@ class MainWindow(QMainWindow):
         for dev, kind, text in self.faults.update(st, self.acq.running):
             self._log_line(time.time(), dev, kind, text)
         msg = self.faults.status_text()
+        i = self.tabs.indexOf(self.events)
+        self.tabs.setTabText(i, "Events ⚠ ALARM" if msg else "Events")
+        self.tabs.tabBar().setTabTextColor(i, QColor("#c62828") if msg else QColor())
         if msg is None:
             self.status.setStyleSheet("")
             return False
@@ -394,11 +397,19 @@ class MainWindow(QMainWindow):
             new = ev.data.get("new") if hasattr(ev, "data") else None
             if new:
                 self.panels[ev.device].set_state(new)
+        if self.faults.quiet(ev):          # a retry of a device whose alarm is shown
+            return
         self._log_line(ev.t, ev.device, ev.kind, ev.message)
 
     def _log_line(self, t: float, device: str, kind: str, message: str) -> None:
         ts = _dt.datetime.fromtimestamp(t).strftime("%H:%M:%S.%f")[:-3]
-        self.events.appendPlainText(f"{ts}  {device:<6} {kind:<8} {message}")
+        line = f"{ts}  {device:<6} {kind:<8} {message}"
+        if kind == "ALARM":                # red, as the status bar's fault
+            import html
+            self.events.appendHtml(f'<span style="color:#c62828; font-weight:bold">'
+                                   f'{html.escape(line)}</span>')
+        else:
+            self.events.appendPlainText(line)
 
     # ------------------------------------------------------------------ teardown
     def shutdown(self) -> float:
