@@ -40,6 +40,12 @@ def command_argument(name: str, value: Any) -> int:
     return int(value)
 
 
+#: per flags byte: the strobe phase (None: not valid), saturated, and per mode the kind
+_STROBE = tuple((f >> 4) & 0x7 if f & P.FLAG_STROBE_VALID else None for f in range(256))
+_SATURATED = tuple(bool(f & P.FLAG_SATURATED) for f in range(256))
+_KIND = tuple("line" if m == P.MODE_RAW else "peaks" for m in range(256))
+
+
 class ClockMap:
     """Maps a device clock onto the host clock (both in s) by one-way synchronisation.
 
@@ -194,9 +200,46 @@ class LineBoard(SerialDevice):
         if not data:
             return []
         now = time.time()
-        out = []
         cam = self.params["camera_id"]
-        msgs = self.parser.feed(data)
+        b = self.parser.feed_batch(data)
+        k = len(b)
+        if not k:
+            return []
+        c = b.counter
+        last = self._last_counter
+        if (b.ftype.count(P.T_DATA) == k and b.camera.count(cam) == k
+                and (last is None or c[0] == (last + 1) & 0xFFFFFFFF)
+                and all(y - x == 1 for x, y in zip(c, c[1:]))):
+            return self._stream_frames(b, cam, now)
+        return self._messages(b.messages(), cam, now)
+
+    def _stream_frames(self, b: P.Batch, cam: int, now: float) -> list[Frame]:
+        """The usual batch: data frames of this board only, counters consecutive (no
+        event, no clock reset) — the frames without a per-message branch."""
+        t_board = [t * 1e-6 for t in b.t_us]
+        if self.params["clock_sync"]:
+            # the whole batch arrived at `now`: the frame exposed last gives the smallest
+            # offset, as observing every frame would
+            self.clock.observe(max(t_board), now)
+            off = self.clock.offset
+            t_dev = [t + off for t in t_board]
+        else:
+            t_dev = t_board
+        name = self.name
+        strobe, sat, kinds = _STROBE, _SATURATED, _KIND
+        out = [Frame(name, c, now, td, kinds[md], p,
+                     {"camera_id": cam, "strobe": strobe[fl], "saturated": sat[fl],
+                      "t_board": tb})
+               for c, td, md, fl, p, tb in zip(b.counter, t_dev, b.mode, b.flags, b.payloads,
+                                               t_board)]
+        self._last_counter = b.counter[-1]
+        self.stats["frames"] += len(out)
+        return out
+
+    def _messages(self, msgs: list[P.Message], cam: int, now: float) -> list[Frame]:
+        """Any batch (acks, other cameras' frames, counter gaps and restarts), message by
+        message."""
+        out = []
         sync = self.params["clock_sync"]
         if sync:   # the whole batch arrived at `now`: update the clock map first
             for m in msgs:

@@ -178,12 +178,223 @@ def _decode_payload(ftype: int, mode: int, n: int, data: bytes) -> object:
     raise ValueError(f"unknown frame type {ftype}")
 
 
+class Batch:
+    """The good frames of one :meth:`FrameParser.feed_batch` as columns (lists, in stream
+    order): ``ftype``, ``camera``, ``mode``, ``flags``, ``counter``, ``t_us`` and
+    ``payloads`` (decoded as in :class:`Message`; the raw lines of a batch are rows of one
+    array)."""
+
+    __slots__ = ("ftype", "camera", "mode", "flags", "counter", "t_us", "payloads")
+
+    def __init__(self, ftype, camera, mode, flags, counter, t_us, payloads):
+        self.ftype, self.camera, self.mode, self.flags = ftype, camera, mode, flags
+        self.counter, self.t_us, self.payloads = counter, t_us, payloads
+
+    def __len__(self) -> int:
+        return len(self.payloads)
+
+    def messages(self) -> list[Message]:
+        return list(map(Message, self.ftype, self.camera, self.mode, self.flags,
+                        self.counter, self.t_us, self.payloads))
+
+
+_EMPTY = Batch((), (), (), (), (), (), [])
+
+
+def _rows(buf: bytearray, starts: list[int], width: int) -> np.ndarray:
+    """(k, width) bytes of ``buf`` at offsets ``starts``, copied: one strided copy when the
+    offsets are evenly spaced (frames of one size back to back, the usual case), else one
+    fancy-index gather."""
+    k = len(starts)
+    s0 = starts[0]
+    d = starts[1] - s0 if k > 1 else width
+    if starts[-1] - s0 == d * (k - 1) and all(b - a == d for a, b in zip(starts, starts[1:])):
+        return np.ndarray((k, width), np.uint8, buf, s0, (d, 1)).copy()
+    arr = np.frombuffer(buf, np.uint8)
+    return arr[np.asarray(starts)[:, None] + np.arange(width)]
+
+
 class FrameParser:
-    """Stream parser: ``feed(bytes) -> [Message]``, with loss counters in ``stats``.
+    """Stream parser: ``feed(bytes) -> [Message]`` (or :meth:`feed_batch` → :class:`Batch`),
+    with loss counters in ``stats``.
 
     ``stats`` keys: ``frames`` (good), ``garbage_bytes``, ``bad_header``,
     ``crc_error``, ``truncated``, ``bad_payload`` (CRC right, content inconsistent).
+
+    Whole received buffers at a time (the boards send 8 000–40 000 frames/s): a walk over
+    the frames decides frame by frame exactly as the frame-by-frame parser
+    (:class:`ScalarFrameParser`) did — the same frames and counts, whatever the split points
+    of the stream (tests/test_devices_parser.py) — checking a header and one CRC-32 per
+    frame in C calls, and the payloads of all the good frames are decoded afterwards per
+    kind in one numpy call each (raw lines: one copy into one array; one-peak frames: one
+    gather), instead of a copy, a ``frombuffer`` and an ``astype`` per frame.  The
+    header-check and payload-consistency tests run in the walk on plain integers.  An
+    incomplete tail waits in ``buf`` for the next read.
     """
+
+    def __init__(self) -> None:
+        self.buf = bytearray()
+        self.stats: Counter[str] = Counter()
+
+    def _header_at(self, i: int) -> tuple | None:
+        """The unpacked header at ``i`` if it is complete and its check is right."""
+        buf = self.buf
+        if len(buf) - i < HEADER_SIZE:
+            return None
+        h = HEADER.unpack_from(buf, i)
+        if crc16(memoryview(buf)[i + 4:i + 24]) != h[9] or h[8] > MAX_PAYLOAD:
+            return None
+        return h
+
+    def _next_valid_header(self, start: int, end: int) -> int:
+        buf = self.buf
+        j = buf.find(SYNC, start, end)
+        while j >= 0:
+            if self._header_at(j) is not None:
+                return j
+            j = buf.find(SYNC, j + 1, end)
+        return -1
+
+    def feed(self, data: bytes) -> list[Message]:
+        return self.feed_batch(data).messages()
+
+    def feed_batch(self, data: bytes) -> Batch:
+        buf = self.buf
+        buf += data
+        stats = self.stats
+        pos = 0
+        n = len(buf)
+        mv = memoryview(buf)
+        unpack_header, crc_hqx, zcrc = HEADER.unpack_from, binascii.crc_hqx, zlib.crc32
+        crc_at = _CRC32.unpack_from
+        find = buf.find
+        heads: list[tuple] = []               # the good frames' headers ...
+        starts: list[int] = []                # ... and payload offsets
+        garbage = 0
+        while True:
+            i = find(SYNC, pos)
+            if i < 0:
+                keep = max(pos, n - 3)        # a sync word may be split across reads
+                garbage += keep - pos
+                pos = keep
+                break
+            if i > pos:
+                garbage += i - pos
+                pos = i
+            if n - i < HEADER_SIZE:
+                break                                   # wait for the rest of the header
+            h = unpack_header(buf, i)
+            plen = h[8]
+            if crc_hqx(mv[i + 4:i + 24], 0xFFFF) != h[9] or plen > MAX_PAYLOAD:
+                stats["bad_header"] += 1
+                pos = i + 1
+                continue
+            end = i + HEADER_SIZE + plen + TRAILER_SIZE
+            if end > n:
+                j = self._next_valid_header(i + 4, n)
+                if j >= 0:                              # the next frame began early
+                    stats["truncated"] += 1
+                    pos = j
+                    continue
+                break                                   # wait for the rest of the frame
+            if zcrc(mv[i + 4:end - 4]) != crc_at(buf, end - 4)[0]:
+                # a sync word inside the frame means it was cut short and the next
+                # frame began there (12-bit pixel data cannot contain A5 5A C3 3C)
+                j = find(SYNC, i + 4, end)
+                if j >= 0:
+                    stats["truncated"] += 1
+                    pos = j
+                else:
+                    stats["crc_error"] += 1
+                    pos = end
+                continue
+            ft, mode, nit = h[1], h[3], h[7]
+            if ft == T_DATA:
+                ok = (plen == 2 * nit) if mode == MODE_RAW else \
+                    (plen == 8 * nit) if mode == MODE_PEAKS else False
+            else:
+                ok = ft in (T_ACK, T_COMMAND) and plen == 8
+            if ok:
+                heads.append(h)
+                starts.append(i + HEADER_SIZE)
+            else:
+                stats["bad_payload"] += 1
+            pos = end
+        stats["garbage_bytes"] += garbage
+        stats["frames"] += len(heads)
+        if heads:
+            _, ft, cam, mode, flags, counter, t_us, nit, _, _ = zip(*heads)
+            out = Batch(ft, cam, mode, flags, counter, t_us, _payloads(buf, heads, starts))
+        else:
+            out = _EMPTY
+        mv.release()
+        if pos:
+            del buf[:pos]
+        return out
+
+    def pending(self) -> int:
+        """Bytes held waiting for the rest of a frame."""
+        return len(self.buf)
+
+
+def _payloads(buf: bytearray, heads: list[tuple], starts: list[int]) -> list:
+    """The decoded payloads of good frames (headers ``heads``, payload offsets ``starts``):
+    raw lines of one length as rows of one array, one-peak frames from one gather, the
+    rest frame by frame."""
+    g = len(heads)
+    h0 = heads[0]
+    if h0[1] == T_DATA and h0[3] == MODE_RAW and all(
+            h[1] == T_DATA and h[3] == MODE_RAW and h[7] == h0[7] for h in heads):
+        if g == 1:
+            return [np.frombuffer(buf, "<u2", h0[7], starts[0]).copy()]
+        return list(_rows(buf, starts, 2 * h0[7]).view("<u2"))     # a raw-mode batch
+    out: list = [None] * g
+    raw: dict[int, list[int]] = {}
+    one: list[int] = []
+    for j, h in enumerate(heads):
+        if h[1] != T_DATA:
+            op, status, _, value = _CMD.unpack_from(buf, starts[j])
+            out[j] = (op, status, value)
+        elif h[3] == MODE_RAW:
+            raw.setdefault(h[7], []).append(j)
+        elif h[7] == 0:
+            out[j] = NO_PEAKS
+        elif h[7] == 1:
+            one.append(j)
+        else:
+            rec = np.frombuffer(buf, _PEAK, h[7], starts[j])
+            p = np.empty((h[7], 3))
+            p[:, 0] = rec["pos"] / 65536.0
+            p[:, 1] = rec["amp"]
+            p[:, 2] = rec["width"] / 256.0
+            out[j] = p
+            del rec
+    for width, idx in raw.items():
+        for j, row in zip(idx, _rows(buf, [starts[j] for j in idx], 2 * width).view("<u2")):
+            out[j] = row
+    if 0 < len(one) <= 8:                    # a few frames: without numpy's overheads
+        for j in one:
+            pos, amp, width = _ONE_PEAK.unpack_from(buf, starts[j])
+            out[j] = np.array([[pos / 65536.0, float(amp), width / 256.0]])
+    elif one:
+        rec = _rows(buf, [starts[j] for j in one], _PEAK.itemsize).view(_PEAK)[:, 0]
+        p = np.empty((len(one), 1, 3))
+        p[:, 0, 0] = rec["pos"] / 65536.0
+        p[:, 0, 1] = rec["amp"]
+        p[:, 0, 2] = rec["width"] / 256.0
+        for j, row in zip(one, p):
+            out[j] = row
+    return out
+
+
+VectorFrameParser = FrameParser
+
+
+class ScalarFrameParser:
+    """The frame-by-frame parser (one ``find``, header unpack, two CRC calls and a payload
+    decode per frame, in Python) that :class:`FrameParser` replaced: kept as the reference
+    the vectorised parser is tested against (tests/test_devices_parser.py) and as the
+    "before" of ``benchmarks/bench_devices.py``.  Same ``feed``/``stats``/``pending``."""
 
     def __init__(self) -> None:
         self.buf = bytearray()
