@@ -446,8 +446,10 @@ class Acquisition:
         # a short queue: when the machine cannot keep up, whole batches are dropped (and
         # counted) rather than the display falling seconds behind; the raw lines are
         # recorded in full all the same, so a replay recomputes every point
+        # coalescing, at most one call per dashboard sample period: the pipeline's fixed
+        # cost per call (~1 ms) is paid 50 times a second, not at every dispatch
         eng.subscribe(g, "aligned", own_thread=True, max_batches=self.queue_batches,
-                      coalesce=self.coalesce)
+                      coalesce=self.coalesce, min_period_s=FAR_SAMPLE_S)
         return fp
 
     def _near_pipeline(self, eng):

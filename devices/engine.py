@@ -101,11 +101,17 @@ class QueuedSubscriber:
 
     ``coalesce``: the batches waiting when the thread comes round are joined into one
     call (lists concatenated, in order), so a subscriber that fell behind catches up with
-    fewer, larger vectorised calls instead of dropping (``merged`` counts the joins)."""
+    fewer, larger vectorised calls instead of dropping (``merged`` counts the joins).
+
+    ``min_period_s`` (with ``coalesce``): at most one call per period, the batches that
+    came meanwhile joined — for a subscriber whose fixed cost per call is large next to
+    its cost per item (the far pipeline: ~1 ms a call, ~15 µs a set)."""
 
     def __init__(self, fn: Callable, name: str, max_batches: int = 1024,
-                 coalesce: bool = False):
+                 coalesce: bool = False, min_period_s: float = 0.0):
         self.fn, self.name = fn, name
+        self.min_period_s = float(min_period_s) if coalesce else 0.0
+        self._closed = threading.Event()
         self._q: collections.deque = collections.deque()
         self._cv = threading.Condition()
         self.max_batches = max_batches
@@ -138,6 +144,7 @@ class QueuedSubscriber:
                     n = len(parts)
                 else:
                     batch, n = self._q.popleft(), 1
+            t = time.monotonic()
             try:
                 self.fn(batch)
                 self.stats["batches"] += n
@@ -146,12 +153,17 @@ class QueuedSubscriber:
             except Exception as exc:
                 self.stats["errors"] += 1
                 self.last_error = exc
+            if self.min_period_s:
+                rest = self.min_period_s - (time.monotonic() - t)
+                if rest > 0:
+                    self._closed.wait(rest)
 
     def close(self, timeout: float) -> bool:
         """Finish the queued batches (at most ``timeout`` s); True when all were done."""
         with self._cv:
             self._closing = True
             self._cv.notify()
+        self._closed.set()
         self._thread.join(timeout)
         return not self._thread.is_alive()
 
@@ -170,8 +182,10 @@ class Engine:
                  nearest_tol_s: float = 0.1, read_timeout: float = 0.05,
                  retry_min_s: float = 0.1, retry_max_s: float = 2.0, stop_timeout: float = 1.0,
                  max_events: int = 10000, on_stop: Iterable[Callable[[], Any]] = (),
-                 disabled: Iterable[str] = ()):
+                 disabled: Iterable[str] = (), dispatch_period_s: float = 0.01):
         self.devices = {d.name: d for d in devices}
+        #: the dispatcher delivers at most once per this period (s): batches of ~10 ms
+        self.dispatch_period_s = float(dispatch_period_s)
         #: devices the operator wants connected (``control``); the others stay closed
         self.enabled = {n: n not in set(disabled) for n in self.devices}
         self._requests: dict[str, str] = {}
@@ -212,14 +226,15 @@ class Engine:
 
     # ------------------------------------------------------------------ API
     def subscribe(self, fn: Callable, kind: str = "frames", own_thread: bool = False,
-                  max_batches: int = 1024, coalesce: bool = False) -> Callable:
+                  max_batches: int = 1024, coalesce: bool = False,
+                  min_period_s: float = 0.0) -> Callable:
         """Add a subscriber; ``own_thread`` runs it on a :class:`QueuedSubscriber` (for
         slow work such as the measurement pipelines).  Returns what was registered."""
         if kind not in self._subs:
             raise ValueError(f"subscription kind must be one of {sorted(self._subs)}")
         if own_thread:
             fn = QueuedSubscriber(fn, getattr(fn, "__name__", type(fn).__name__), max_batches,
-                                  coalesce)
+                                  coalesce, min_period_s)
             self._queued.append(fn)
         self._subs[kind].append(fn)
         return fn
@@ -446,10 +461,18 @@ class Engine:
         d.close()
 
     def _dispatch_loop(self) -> None:
+        period = self.dispatch_period_s
         while not self._stopping.is_set():
             self._wake.wait(0.02)
             self._wake.clear()
+            t = time.monotonic()
             self._dispatch_once()
+            # at most one pass per period: woken by every device read (hundreds per
+            # second), the dispatcher and the pipelines behind it would work on a handful
+            # of frames per call, paying their fixed costs every time
+            rest = period - (time.monotonic() - t)
+            if rest > 0:
+                self._stopping.wait(rest)
         self._devices_done.wait(self.stop_timeout)
         self._dispatch_once(final=True)
 

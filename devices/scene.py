@@ -126,7 +126,11 @@ class LineRenderer:
     """Renders raw 12-bit line signals: background + noise + one Gaussian LED spot.
 
     Noise comes from a bank of pre-drawn rows (cycled by frame counter) so that a
-    simulated board at 10 kHz costs a copy, not a random draw, per line.
+    simulated board at 10 kHz costs a copy, not a random draw, per line: the bank is kept
+    already clipped and converted to ``uint16`` with each row's maximum, so a line is one
+    row copy and only the spot's 25-pixel window is computed (in ``float32`` from the
+    noise row, as adding the spot to the whole float row and converting it would give —
+    :meth:`render_full`, the reference, gives the same bytes).
     """
 
     def __init__(self, pixels: int = 2048, seed: int = 0, background: float = 150.0,
@@ -135,19 +139,41 @@ class LineRenderer:
         self.pixels = pixels
         self.sigma = sigma_px
         self.bank = (rng.normal(background, noise, (bank, pixels))).astype(np.float32)
+        self.bank_u16 = np.clip(self.bank, 0, 4095).astype(np.uint16)
+        self.bank_max = self.bank.max(axis=1)
         self.rng = rng
         self._win = np.arange(-12, 13)
 
+    def _spot(self, u: np.ndarray, amp: np.ndarray):
+        """Rows (lit frames), columns and float32 values of the spots' windows."""
+        lit = np.flatnonzero(amp > 0)
+        cols = np.floor(u[lit]).astype(int)[:, None] + self._win
+        vals = amp[lit, None] * np.exp(-0.5 * ((cols - u[lit, None]) / self.sigma) ** 2)
+        ok = (cols >= 0) & (cols < self.pixels)
+        rows = np.broadcast_to(lit[:, None], cols.shape)
+        return lit, rows, cols, vals.astype(np.float32), ok
+
     def render(self, u: np.ndarray, amp: np.ndarray, counter: np.ndarray) -> tuple:
         """(n, pixels) uint16 lines and (n,) saturated flags."""
-        lines = self.bank[np.asarray(counter) % len(self.bank)]       # fancy index: a copy
-        lit = np.flatnonzero(amp > 0)
-        if lit.size:
-            cols = np.floor(u[lit]).astype(int)[:, None] + self._win
-            vals = amp[lit, None] * np.exp(-0.5 * ((cols - u[lit, None]) / self.sigma) ** 2)
-            ok = (cols >= 0) & (cols < self.pixels)
-            rows = np.broadcast_to(lit[:, None], cols.shape)
-            np.add.at(lines, (rows[ok], cols[ok]), vals[ok].astype(np.float32))
+        b = np.asarray(counter) % len(self.bank)
+        lines = self.bank_u16[b]                                    # fancy index: a copy
+        sat = self.bank_max[b] >= 4095
+        if np.any(amp > 0):
+            lit, rows, cols, vals, ok = self._spot(u, amp)
+            # the window in float32 from the noise row, as in the whole row (columns
+            # outside the line: -inf, left out)
+            win = np.where(ok, self.bank[b[rows], np.clip(cols, 0, self.pixels - 1)] + vals,
+                           np.float32(-np.inf))
+            lines[rows[ok], cols[ok]] = np.clip(win[ok], 0, 4095).astype(np.uint16)
+            sat[lit] |= win.max(axis=1) >= 4095
+        return lines, sat
+
+    def render_full(self, u: np.ndarray, amp: np.ndarray, counter: np.ndarray) -> tuple:
+        """:meth:`render` the direct way (whole float rows): the reference of the tests."""
+        lines = self.bank[np.asarray(counter) % len(self.bank)]     # fancy index: a copy
+        if np.any(amp > 0):
+            lit, rows, cols, vals, ok = self._spot(u, amp)
+            np.add.at(lines, (rows[ok], cols[ok]), vals[ok])
         sat = lines.max(axis=1) >= 4095
         return np.clip(lines, 0, 4095).astype(np.uint16), sat
 

@@ -38,7 +38,8 @@ class FakeLineBoard(Twin):
                  line_rate_hz: float = 2000.0, exposure_us: float = 100.0, mode: str = "raw",
                  threshold: int = 200, epoch: float | None = None, seed: int = 0,
                  host: str = "127.0.0.1", port: int = 0, tick_s: float = 0.002,
-                 fifo_frames: int | None = None, pixels: int = 2048, peak_amplitude: float = 3000.0):
+                 fifo_frames: int | None = None, pixels: int = 2048, peak_amplitude: float = 3000.0,
+                 block_s: float = 0.05):
         super().__init__()
         self.camera_id = camera_id
         self.camera = camera
@@ -64,6 +65,9 @@ class FakeLineBoard(Twin):
         self._stalled_until = 0.0
         self._streaming = False
         self._next_k = 0
+        #: frames rendered and encoded ahead (see :meth:`_prepared`), this long at a time
+        self.block_s = block_s
+        self._block = None
 
     # ------------------------------------------------------------------ control
     @property
@@ -211,7 +215,7 @@ class FakeLineBoard(Twin):
             self.stats["skipped"] += lost
             self.stats["fifo_overflow"] += lost
             self._next_k += lost
-        ks = np.arange(self._next_k, k_due + 1)
+        n_due = k_due - self._next_k + 1
         # map queued faults onto the frames of this batch; what does not fit waits
         faults = self._take_faults()
         spoil: dict[int, str] = {}
@@ -232,7 +236,7 @@ class FakeLineBoard(Twin):
                 self._unplug(n)
                 return
             need = int(n) if kind == "gap" else (0 if kind == "garbage" else 1)
-            if pos + need > len(ks) or (kind == "garbage" and pos >= len(ks)):
+            if pos + need > n_due or (kind == "garbage" and pos >= n_due):
                 self._requeue(faults[idx:])
                 break
             if kind == "gap":
@@ -242,40 +246,23 @@ class FakeLineBoard(Twin):
             else:
                 spoil[pos] = kind
             pos += need
-        t = self.epoch + ks / self.line_rate
-        u, bright, led = self.scene.line_spots(self.camera, t, ks)
-        amp = bright * self.amplitude * (self.exposure_us / 100.0)
-        t_us = np.round(t * 1e6).astype(np.int64)
-        strobe = np.where(led >= 0, P.FLAG_STROBE_VALID | ((led & 7) << 4), 0)   # -1: dark slot
-        if self.mode == P.MODE_RAW:
-            lines, sat = self.renderer.render(u, amp, ks)
-            flags = strobe | np.where(sat, P.FLAG_SATURATED, 0)
-
-            def encode(sel):
-                return P.encode_raw_many(self.camera_id, ks[sel], t_us[sel], lines[sel], flags[sel])
-        else:
-            pk, has = self.renderer.peaks(u, amp, self.threshold)
-            flags = strobe
-
-            def encode(sel):
-                return P.encode_peaks_many(self.camera_id, ks[sel], t_us[sel], pk[sel], has[sel],
-                                           flags[sel])
+        data, off = self._prepared(self._next_k, k_due)
         if not spoil and not skip and not garbage:           # the usual case: one call
-            data = encode(np.ones(len(ks), bool))
+            chunk = data[off[0]:off[-1]]
             self._next_k = k_due + 1
-            self._conn.sendall(data)
-            self.stats["sent"] += len(ks)
-            self.stats["bytes"] += len(data)
+            self._conn.sendall(chunk)
+            self.stats["sent"] += n_due
+            self.stats["bytes"] += len(chunk)
             return
-        frames = [encode(np.arange(len(ks)) == i) for i in range(len(ks))]
         out = bytearray()
         sent = 0
-        for i, fr in enumerate(frames):
+        for i in range(n_due):
             if i in garbage:
                 out += self._garbage(garbage[i])
             if i in skip:
                 self.stats["skipped"] += 1
                 continue
+            fr = data[off[i]:off[i + 1]]
             kind = spoil.get(i)
             if kind is None:
                 out += fr
@@ -295,6 +282,40 @@ class FakeLineBoard(Twin):
         self._conn.sendall(out)
         self.stats["sent"] += sent
         self.stats["bytes"] += len(out)
+
+    def _prepared(self, ka: int, kb: int) -> tuple[memoryview, list[int]]:
+        """Bytes holding the encoded frames ``ka``..``kb`` and those frames' offsets in them
+        (``kb - ka + 2``: frame ``ka + i`` is ``data[off[i]:off[i + 1]]``).
+
+        Frames are rendered and encoded ahead, ``block_s`` of them at a time (the scene is
+        a function of time, frame ``k`` is exposed at ``epoch + k / line_rate``): one
+        scene evaluation, one render and one encode per block instead of per 2 ms tick,
+        whose fixed numpy costs made the twins' process the heaviest on the machine.  A
+        new rate, exposure, mode or threshold starts a new block at the next frame."""
+        key = (self.mode, self.exposure_us, self.threshold, self.line_rate, self.epoch)
+        blk = self._block
+        if blk is None or blk[0] != key or ka < blk[1] or kb >= blk[2]:
+            n = max(kb - ka + 1, int(self.line_rate * self.block_s), 1)
+            ks = np.arange(ka, ka + n)
+            t = self.epoch + ks / self.line_rate
+            u, bright, led = self.scene.line_spots(self.camera, t, ks)
+            amp = bright * self.amplitude * (self.exposure_us / 100.0)
+            t_us = np.round(t * 1e6).astype(np.int64)
+            strobe = np.where(led >= 0, P.FLAG_STROBE_VALID | ((led & 7) << 4), 0)  # -1: dark
+            if self.mode == P.MODE_RAW:
+                lines, sat = self.renderer.render(u, amp, ks)
+                data = P.encode_raw_many(self.camera_id, ks, t_us, lines,
+                                         strobe | np.where(sat, P.FLAG_SATURATED, 0))
+                size = np.full(n, P.OVERHEAD + 2 * lines.shape[1])
+            else:
+                pk, has = self.renderer.peaks(u, amp, self.threshold)
+                data = P.encode_peaks_many(self.camera_id, ks, t_us, pk, has, strobe)
+                size = P.OVERHEAD + P._PEAK.itemsize * has.astype(np.int64)
+            off = np.zeros(n + 1, np.int64)
+            np.cumsum(size, out=off[1:])
+            blk = self._block = (key, ka, ka + n, memoryview(data), off.tolist())
+        _, k0, _, data, off = blk
+        return data, off[ka - k0:kb - k0 + 2]
 
     def _requeue(self, faults: list) -> None:
         if faults:

@@ -217,3 +217,39 @@ def test_one_device_lost_the_others_keep_running():
     st = eng.stats()
     assert st["1R"].get("missing", 0) == 0 and st["1R"]["connects"] == 1
     assert st["1L"]["connects"] == 2 and st["1L"]["missing"] > 0
+
+
+def test_dispatcher_delivers_at_most_once_per_period_and_everything():
+    """Woken by every read (here up to 500 a second), the dispatcher still delivers at
+    most once per ``dispatch_period_s``, every frame in order."""
+    calls, took = {}, {}
+    for period in (0.0, 0.05):
+        dev = Counting("a", batch=2, period=0.002, limit=1000)
+        eng = Engine([dev], dispatch_period_s=period)
+        got = []
+        eng.subscribe(lambda fs: got.append([f.counter for f in fs]))
+        t0 = time.monotonic()
+        eng.start()
+        wait_for(lambda: sum(map(len, got)) == 1000, 20)
+        took[period] = time.monotonic() - t0
+        eng.stop()
+        assert [c for b in got for c in b] == list(range(1000))
+        calls[period] = len(got)
+    assert calls[0.05] <= took[0.05] / 0.05 + 3
+    assert calls[0.0] > 2 * calls[0.05]
+
+
+def test_queued_subscriber_with_a_period_joins_batches_and_closes_at_once():
+    from devices.engine import QueuedSubscriber
+    got = []
+    q = QueuedSubscriber(lambda b: got.append(list(b)), "p", coalesce=True, min_period_s=0.1)
+    t0 = time.monotonic()
+    for k in range(300):                                # ~0.6 s of batches, one per 2 ms
+        q([k])
+        time.sleep(0.002)
+    t1 = time.monotonic()
+    assert q.close(5.0)
+    assert time.monotonic() - t1 < 0.1                  # the last period is not waited out
+    assert [x for b in got for x in b] == list(range(300))
+    assert len(got) <= (t1 - t0) / 0.1 + 2
+    assert q.stats["batches"] == 300 and q.stats["merged"] == 300 - len(got)
