@@ -50,8 +50,8 @@ def test_far_segment_live_and_recorded(window, qtbot, tmp_path):
     # far segment errors against the simulated truth: a few mm, not metres
     assert w.dashboard.pos_stats.n[2] >= 20
     assert np.all(np.abs(w.dashboard.pos_stats.mean) < 50)
-    w._poll_stats()
-    assert w.frames_delivered > 1000
+    # the worker sends its counters twice a second: the newest may predate the frames
+    qtbot.waitUntil(lambda: (w._poll_stats(), w.frames_delivered > 1000)[1], timeout=5000)
     assert w.panels["1L"].state == "connected"
     stop_s = w.stop()
     assert stop_s < 1.0
