@@ -227,10 +227,10 @@ def test_dispatcher_delivers_at_most_once_per_period_and_everything():
         dev = Counting("a", batch=2, period=0.002, limit=1000)
         eng = Engine([dev], dispatch_period_s=period)
         got = []
-        eng.subscribe(lambda fs: got.append([f.counter for f in fs]))
+        eng.subscribe(lambda fs, got=got: got.append([f.counter for f in fs]))
         t0 = time.monotonic()
         eng.start()
-        wait_for(lambda: sum(map(len, got)) == 1000, 20)
+        wait_for(lambda got=got: sum(map(len, got)) == 1000, 20)
         took[period] = time.monotonic() - t0
         eng.stop()
         assert [c for b in got for c in b] == list(range(1000))
