@@ -67,6 +67,8 @@ class MainWindow(QMainWindow):
                  worker_options: dict | None = None):
         super().__init__(parent)
         self.bridge = Bridge(self)
+        from app.focus import return_focus_after_dialogs
+        return_focus_after_dialogs(self)    # no window manager: focus back after a dialog
         if worker is None:
             worker = os.environ.get("POSEMETER_GUI_INPROCESS", "") in ("", "0")
         self.worker = bool(worker)

@@ -1,10 +1,12 @@
-"""Screenshots of the application for docs/app.md: ``python -m app.screenshots DIR``.
+"""Screenshots of the application for docs/app.md: ``python -m app.screenshots DIR [PART ...]``.
 
-Runs the window offscreen on the simulated rigs (far: ``resources/rig_simulated.json``;
-near: ``resources/app_rig_near.json``; the far dashboard also at 1024×640), the wizard on a
-simulated wall with clicks near the true feature positions (and one refused click on blank
-wall), and the report page on the session recorded meanwhile; writes ``app_*.png`` into
-DIR.
+PART ``system_b`` (default with ``system_a``): the window offscreen on the simulated rigs
+(far: ``resources/rig_simulated.json``; near: ``resources/app_rig_near.json``; the far
+dashboard also at 1024×640), the wizard on a simulated wall with clicks near the true
+feature positions (and one refused click on blank wall), and the report page on the session
+recorded meanwhile.  PART ``system_a``: the System A dashboard (misalignment removed) and a
+wall-camera panel on the simulated System A rig
+(:func:`app.systema_dashboard.screenshots`).  Writes ``app_*.png`` into DIR.
 """
 
 from __future__ import annotations
@@ -32,7 +34,20 @@ def _save(widget, path: Path, limit_kb: int = 290) -> None:
     print(f"{path}: {path.stat().st_size // 1024} kB")
 
 
-def main(out: str) -> int:
+def main(out: str, parts=("system_b", "system_a")) -> int:
+    unknown = set(parts) - {"system_a", "system_b"}
+    if unknown:
+        print(f"unknown part(s) {sorted(unknown)}; use system_a and/or system_b", file=sys.stderr)
+        return 2
+    if "system_b" in parts:
+        _system_b(out)
+    if "system_a" in parts:
+        from app.systema_dashboard import screenshots
+        screenshots(out)
+    return 0
+
+
+def _system_b(out: str) -> None:
     os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
     from PySide6.QtWidgets import QApplication
 
@@ -102,8 +117,8 @@ def main(out: str) -> int:
     w.close()
     if session.exists():
         session.unlink()
-    return 0
 
 
 if __name__ == "__main__":
-    raise SystemExit(main(sys.argv[1] if len(sys.argv) > 1 else "docs/img"))
+    raise SystemExit(main(sys.argv[1] if len(sys.argv) > 1 else "docs/img",
+                          tuple(sys.argv[2:]) or ("system_b", "system_a")))

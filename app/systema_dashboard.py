@@ -264,6 +264,7 @@ def screenshots(out: str, seconds: float = 10.0) -> list[str]:
     """``python -m app.systema_dashboard DIR``: the System A dashboard (misalignment removed)
     and a wall-camera panel on the simulated rig, as ``DIR/app_system_a*.png``."""
     import os
+    import time
     from pathlib import Path
 
     os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
@@ -279,9 +280,15 @@ def screenshots(out: str, seconds: float = 10.0) -> list[str]:
     w = MainWindow(str(SYSTEM_A_RIG))
     w.resize(1400, 900)
     w.show()
+    w.record_path.setText("sessions/system_a.h5")    # not this machine's paths
     w.start()
     _spin(app, seconds)
-    w.system_a.remove_btn.setChecked(True)
+    d = w.system_a
+    end = time.time() + 60           # on a loaded machine the pipeline may lag: wait for data
+    while d.samples < 300 and time.time() < end:
+        _spin(app, 0.5)
+    print(f"System A dashboard: {d.samples} samples")
+    d.remove_btn.setChecked(True)
     _spin(app, 1.0)
     paths = [out_dir / "app_system_a.png", out_dir / "app_system_a_wallcam.png"]
     _save(w, paths[0])

@@ -71,12 +71,15 @@ def test_system_a_dashboard_live_statistics_and_recording(window, qtbot, tmp_pat
         wz.features.setCurrentCell(k, 4)
         ru, rv = wz.place(u + 0.8, v - 0.6)
         off.append(np.hypot(ru - u, rv - v))
-    # the wizard's centroid refinement on the textured, lamp-lit wall: within ~1 px
-    assert max(off) < 1.5, np.round(off, 2)
+    # the wizard's mark fit on the textured, lamp-lit wall (tools/wallclick_accuracy.py:
+    # 0.05 px RMS, largest 0.25 px; the window centroid it replaced was 0.1-1 px off)
+    assert max(off) < 0.3, np.round(off, 2)
     assert wz.calibrate()
     qtbot.waitUntil(lambda: not wz.busy, timeout=60000)
     assert wz.error is None and wz.result is not None
-    assert wz.result.record["methods"][wz.result.record["mapping"]]["features_rms_px"] < 1.5
+    used = wz.result.record["methods"][wz.result.record["mapping"]]
+    assert used["features_rms_px"] < 1.5
+    assert used["check"]["rms_mm"] < 1.0     # 0.29 mm median over 40 walls (centroid: 1.9)
     panel.gain.setValue(2.0)
     assert w.acq.devices["wall1"].params["gain"] == 2.0
     qtbot.waitUntil(lambda: "fps" in panel.rate.text(), timeout=10000)
