@@ -230,10 +230,12 @@ class WallCameraPanel(CameraPanel):
         super().update_stats(c)
         now, n = time.monotonic(), int(c.get("frames", 0))
         t0, n0 = self._last
-        if t0 is not None and now > t0:
+        if t0 is None or n < n0:
+            self._last = (now, n)
+        elif now - t0 >= 1.0:       # over ≥ 1 s: counters arrive in bursts (82 fps shown at 50)
             lost = int(c.get("missing", 0)) + int(c.get("ring_dropped", 0))
             self.rate.setText(f"{(n - n0) / (now - t0):.1f} fps   lost {lost}")
-        self._last = (now, n)
+            self._last = (now, n)
 
 
 
@@ -258,6 +260,20 @@ class TurntablePanel(DevicePanel):
         if ok.any():
             p, y, r = np.degrees(ref[ok][-1])
             self.angles.setText(f"pitch {p:+10.5f}°   yaw {y:+10.5f}°   roll {r:+10.5f}°")
+
+
+def _markers_on_spots(panel, r: int = 4, level: int = 150) -> bool:
+    """Every spot marker of ``panel`` sits on a bright spot of the image shown."""
+    f = panel.frame
+    if f is None or not panel.spot_uv:
+        return False
+    img = np.asarray(f.data)
+    for u, v in panel.spot_uv.values():
+        iu, iv = int(round(u)), int(round(v))
+        win = img[max(iv - r, 0):iv + r + 1, max(iu - r, 0):iu + r + 1]
+        if not (np.isfinite(u) and win.size and win.max() >= level):
+            return False
+    return True
 
 
 def screenshots(out: str, seconds: float = 10.0) -> list[str]:
@@ -293,8 +309,12 @@ def screenshots(out: str, seconds: float = 10.0) -> list[str]:
     paths = [out_dir / "app_system_a.png", out_dir / "app_system_a_wallcam.png"]
     _save(w, paths[0])
     w.tabs.setCurrentWidget(w.device_tabs)
-    w.device_tabs.setCurrentWidget(w.panels["wall1"])
+    panel = w.panels["wall1"]
+    w.device_tabs.setCurrentWidget(panel)
     _spin(app, 1.0)
+    end = time.time() + 20      # under load the markers trail the image: wait for a frame
+    while time.time() < end and not _markers_on_spots(panel):    # whose spots they mark
+        _spin(app, 0.2)
     _save(w, paths[1])
     w.shutdown()
     return [str(p) for p in paths]
