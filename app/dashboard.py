@@ -2,9 +2,10 @@
 
 Data come from the bridge (kinds ``sample`` and ``tilt``, see :mod:`app.acquisition`)
 into preallocated ring buffers; the main window's one display timer calls
-:meth:`Dashboard.refresh`, which hands contiguous views of the rings to the curves
-(``setData(..., skipFiniteCheck=True)``: only finite rows are stored) with clipping
-to the view and peak downsampling.  Statistics are kept since the last reset: position
+:meth:`Dashboard.refresh`, which hands the curves copies of the rings that changed,
+thinned to the plots' width in pixels (min/max per pixel column, gaps kept), with the
+ranges following the data in steps (:class:`app.plotstyle.LiveCurves`); nothing is
+drawn while the dashboard is not on screen.  Statistics are kept since the last reset: position
 error against the truth (simulated rig) in mm, attitude error against the chosen
 reference (tilt sensor: pitch and roll; or the simulation's truth) in arcminutes.
 """
@@ -32,7 +33,7 @@ from PySide6.QtWidgets import (
 )
 
 from app.livedata import RingBuffer, RunningStats, break_gaps
-from app.plotstyle import plot_widget
+from app.plotstyle import LiveCurves, plot_widget
 from app.qtbridge import Bridge
 
 ARCMIN = 60.0 * 180.0 / np.pi          # rad → arcmin
@@ -49,6 +50,15 @@ SEGMENT_HOLD_S = 1.5
 STAT_ROWS = ("n", "mean", "1σ", "max |e|")
 #: a step in time larger than this (s) is not bridged by a curve (segment changes, stops)
 GAP_S = 1.0
+
+
+def _label(label: QLabel, text: str, style: str | None = None) -> None:
+    """Set a label's text (and style sheet) only when they change: a style sheet set
+    at every display frame re-polishes the widget every time."""
+    if label.text() != text:
+        label.setText(text)
+    if style is not None and label.styleSheet() != style:
+        label.setStyleSheet(style)
 
 
 def _key(entries) -> str:
@@ -68,21 +78,15 @@ def set_title(w: pg.PlotWidget, title: str, entries=()) -> None:
 
 
 def _plot(title: str, ylabel: str, names, colors=COLORS) -> tuple[pg.PlotWidget, list]:
+    """A live plot and its curves: 1-px pens (a wider pen takes Qt's slow wide-line
+    path), no auto range and no downsampling of pyqtgraph's own (the curves come
+    thinned to the plot's width and the ranges are set by :class:`LiveCurves`)."""
     w, p = plot_widget(title, ylabel)
     w.setMinimumHeight(80)
     set_title(w, title, [(n, c, False) for n, c in zip(names, colors)])
-    p.setClipToView(True)
-    p.setDownsampling(auto=True, mode="peak")
-    curves = [p.plot(pen=pg.mkPen(c, width=1.5), name=n, connect="finite")
+    curves = [p.plot(pen=pg.mkPen(c, width=1), name=n, connect="finite")
               for n, c in zip(names, colors)]
-    for c in curves:
-        c.setClipToView(True)
     return w, curves
-
-
-def _set(curve, x: np.ndarray, y: np.ndarray) -> None:
-    """Hand a curve arrays it may keep (a snapshot, never a live ring view)."""
-    curve.setData(x, y, connect="finite")
 
 
 class Dashboard(QWidget):
@@ -109,7 +113,7 @@ class Dashboard(QWidget):
         self.newest_t: float | None = None
         self.health: dict[str, dict] = {}    # segment -> SegmentHealth.as_dict()
         self._n_refresh = 0
-        self._dirty = False
+        self._stale: set[str] = set()        # rings with rows the curves do not show yet
         self._build()
         bridge.on("sample", self.add_sample, self)
         bridge.on("tilt", self.add_tilt, self)
@@ -210,6 +214,11 @@ class Dashboard(QWidget):
         self.w_aerr.setXLink(self.w_pos)
         for w in (self.w_pos, self.w_perr, self.w_perr_z, self.w_att, self.w_aerr):
             self._time_tooltip(w)
+        views = [w.getPlotItem().vb for w in (self.w_pos, self.w_perr, self.w_perr_z,
+                                                self.w_att, self.w_aerr)]
+        self.live = LiveCurves(views)
+        for vb in views + [self.vb_z]:
+            self.live.add_view(vb)
 
         # one column per error (its unit in the header), one row per statistic: four
         # short rows leave the height to the plots
@@ -274,17 +283,18 @@ class Dashboard(QWidget):
         if ok.any():
             self.att.extend(np.column_stack([t, att, et, eu])[ok])
             self.att_stats.add((et if self.reference == "tilt" else eu)[ok] * ARCMIN)
+            self._stale.add("att")
         self.last_seen[s["segment"]] = time.monotonic()
         if len(pos):
             self.last_range = float(pos[-1, 2])
         self.samples += len(t)
         self.newest_t = float(np.max(s["t"]))
-        self._dirty = True
+        self._stale.add("pos")
 
     def add_tilt(self, d: dict) -> None:
         t = self._rel(np.asarray(d["t"], float))
         self.tilt.extend(np.column_stack([t, d["pitch"], d["roll"]]))
-        self._dirty = True
+        self._stale.add("tilt")
 
     def add_health(self, h: dict) -> None:
         """A segment's health (``core.segmented.health.SegmentHealth.as_dict``)."""
@@ -326,7 +336,7 @@ class Dashboard(QWidget):
         self.health = {}
         self._show_health()
         self.reset_stats()
-        self._dirty = True
+        self._stale |= {"pos", "att", "tilt"}
 
     def _reference_changed(self) -> None:
         self.reference = self.ref_combo.currentData()
@@ -334,7 +344,7 @@ class Dashboard(QWidget):
         a = self.att.view()
         if len(a):
             self.att_stats.add((a[:, 4:7] if self.reference == "tilt" else a[:, 7:10]) * ARCMIN)
-        self._dirty = True
+        self._stale.add("att")
 
     # ------------------------------------------------------------------ display timer
     def active_segment(self) -> str:
@@ -352,51 +362,69 @@ class Dashboard(QWidget):
                 "near": ("NEAR — area camera, inner ring", "#1a7f37"),
                 "hand-over": ("HAND-OVER — both rings", "#b35900"),
                 "none": ("none (no measurement)", "#777")}[seg]
-        self.segment.setText(f"Active segment: {text[0]}")
-        self.segment.setStyleSheet(f"color: {text[1]}")
+        _label(self.segment, f"Active segment: {text[0]}", f"color: {text[1]}")
         if not self.running:
             # nothing is measured: no latency counting up, the range marked as the last one
-            self.lag_label.setText("latency — (stopped)")
-            self.lag_label.setStyleSheet("color: #444")
-            self.range_label.setText("range: —" if self.last_range is None else
-                                     f"last range Z = {self.last_range / 1000:.2f} m (stopped)")
+            _label(self.lag_label, "latency — (stopped)", "color: #444")
+            _label(self.range_label, "range: —" if self.last_range is None else
+                   f"last range Z = {self.last_range / 1000:.2f} m (stopped)")
         else:
             if self.last_range is not None:
-                self.range_label.setText(f"range Z = {self.last_range / 1000:.2f} m")
+                _label(self.range_label, f"range Z = {self.last_range / 1000:.2f} m")
             if self.newest_t is not None and seg != "none":
                 lag = time.time() - self.newest_t    # device clocks on the host's epoch only
-                self.lag_label.setText(f"latency {lag:.2f} s" if 0 <= lag < 3600 else "")
-                self.lag_label.setStyleSheet("color: #c62828" if lag > 1.0 else "color: #444")
-        if not self._dirty:
-            return
-        self._dirty = False
-        p = break_gaps(self.pos.snapshot(), GAP_S)
-        for j, c in enumerate(self.c_pos):
-            _set(c, p[:, 0], p[:, 1 + j])
-        for j, c in enumerate(self.c_perr):     # no position reference on a real rig
-            if self.simulated:
-                _set(c, p[:, 0], p[:, 4 + j])
-        a = break_gaps(self.att.snapshot(), GAP_S)
-        title = ("Attitude error (measured − reference)" if len(a) else
-                 "Attitude error — none yet (the near segment measures it, below 5 m)")
-        if title != self._aerr_title:
-            self._aerr_title = title
-            set_title(self.w_aerr, title, self.w_aerr.key_entries)
-        deg = 180.0 / np.pi
-        for j, c in enumerate(self.c_att):
-            _set(c, a[:, 0], a[:, 1 + j] * deg)
-        tl = break_gaps(self.tilt.snapshot(), GAP_S)
-        for j, c in enumerate(self.c_tilt):
-            _set(c, tl[:, 0], tl[:, 1 + j] * deg)
-        off = 4 if self.reference == "tilt" else 7
-        for j, c in enumerate(self.c_aerr):
-            if self.reference == "tilt" and j == 1:       # the tilt sensor has no yaw
-                c.setData([], [])
-                continue
-            _set(c, a[:, 0], a[:, off + j] * ARCMIN)
+                _label(self.lag_label, f"latency {lag:.2f} s" if 0 <= lag < 3600 else "",
+                       "color: #c62828" if lag > 1.0 else "color: #444")
+        if self._stale or self._n_refresh == 0 or self.live.drawn_x != self.live.view_x():
+            self._draw()
         self._n_refresh += 1
         if self._n_refresh % 5 == 1:            # numbers at 5 Hz are plenty to read
             self._update_table()
+
+    def _draw(self) -> None:
+        """Hand the curves what changed since the last frame, thinned to the plots'
+        width; the time range follows the data in steps, each value range its curves.
+        Nothing while the dashboard is not on screen (drawn when it is shown)."""
+        if not self.isVisible():
+            return
+        stale, self._stale = self._stale, set()
+        p = break_gaps(self.pos.snapshot(), GAP_S)
+        a = break_gaps(self.att.snapshot(), GAP_S)
+        tl = break_gaps(self.tilt.snapshot(), GAP_S)
+        lo = min((r[0, 0] for r in (p, a, tl) if len(r)), default=np.nan)
+        hi = max((r[-1, 0] for r in (p, a, tl) if len(r)), default=np.nan)
+        if self.live.follow(lo, hi):            # a new time range: every curve again
+            stale = {"pos", "att", "tilt"}
+        live = self.live
+        vb = self.w_pos.getPlotItem().vb
+        if "pos" in stale:
+            for j, c in enumerate(self.c_pos):
+                live.draw(c, vb if j < 2 else self.vb_z, p[:, 0], p[:, 1 + j])
+            if self.simulated:                  # no position reference on a real rig
+                for j, c in enumerate(self.c_perr):
+                    w = self.w_perr if j < 2 else self.w_perr_z
+                    live.draw(c, w.getPlotItem().vb, p[:, 0], p[:, 4 + j])
+        if "att" in stale:
+            title = ("Attitude error (measured − reference)" if len(a) else
+                     "Attitude error — none yet (the near segment measures it, below 5 m)")
+            if title != self._aerr_title:
+                self._aerr_title = title
+                set_title(self.w_aerr, title, self.w_aerr.key_entries)
+            deg = 180.0 / np.pi
+            vb_att, vb_aerr = self.w_att.getPlotItem().vb, self.w_aerr.getPlotItem().vb
+            for j, c in enumerate(self.c_att):
+                live.draw(c, vb_att, a[:, 0], a[:, 1 + j] * deg)
+            off = 4 if self.reference == "tilt" else 7
+            for j, c in enumerate(self.c_aerr):
+                if self.reference == "tilt" and j == 1:       # the tilt sensor has no yaw
+                    live.clear(c)
+                    continue
+                live.draw(c, vb_aerr, a[:, 0], a[:, off + j] * ARCMIN)
+        if "tilt" in stale:
+            deg = 180.0 / np.pi
+            for j, c in enumerate(self.c_tilt):
+                live.draw(c, self.w_att.getPlotItem().vb, tl[:, 0], tl[:, 1 + j] * deg)
+        live.fit_y()
 
     def _update_table(self) -> None:
         cols = [(self.pos_stats, j) for j in range(3)] + [(self.att_stats, j) for j in range(3)]

@@ -10,6 +10,11 @@ never the view itself: pyqtgraph keeps the arrays it is given and the next
 :func:`break_gaps` inserts a NaN row where time jumps by more than a gap, so that a
 curve drawn with ``connect="finite"`` is not joined across a segment change.
 
+:func:`minmax_decimate` thins a curve to what a plot ``ncols`` pixels wide can show: per
+pixel column the smallest and the largest sample (both, in time order, so a spike of
+one sample stays on screen), gap rows kept, nothing when the curve is already short.
+A wide live plot draws at most ≈ 2 points per pixel whatever the ring holds.
+
 :class:`RunningStats` keeps, per axis, the count, sum, sum of squares and the largest
 |value| since the last reset, updated a batch at a time (NaN entries skipped), so the
 dashboard's mean, 1σ and max|e| cost O(axes) to show however long the run.
@@ -94,6 +99,66 @@ def break_gaps(rows: np.ndarray, gap_s: float, tcol: int = 0) -> np.ndarray:
     filler = np.full((len(jump), rows.shape[1]), np.nan)
     filler[:, tcol] = rows[jump - 1, tcol]
     return np.insert(rows, jump, filler, axis=0)
+
+
+def minmax_decimate(x, y, ncols: int, x0: float | None = None, x1: float | None = None
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """The min/max envelope of the curve ``(x, y)`` over ``ncols`` columns of
+    ``[x0, x1]`` (default: the range of ``x``); ``x`` sorted (non-decreasing).
+
+    Per column and per finite run (the samples between two non-finite ``y`` rows, the
+    gaps of :func:`break_gaps`), the first sample holding the column's smallest ``y``
+    and the first holding its largest, in time order; every non-finite row is kept
+    where it was, so a curve drawn with ``connect="finite"`` keeps its gaps.  Every
+    returned point is one of the input's.  Samples outside ``[x0, x1]`` fall in the
+    first / last column.  A curve of at most ``2 * ncols`` points is returned as it is
+    (the same arrays).  Vectorised: O(n), no Python per sample.
+    """
+    x = np.asarray(x, float)
+    y = np.asarray(y, float)
+    n = len(x)
+    if y.shape != x.shape or x.ndim != 1:
+        raise ValueError(f"x and y must be 1-d arrays of one length, got {x.shape} and {y.shape}")
+    ncols = int(ncols)
+    if ncols < 1:
+        raise ValueError(f"ncols must be at least 1, got {ncols}")
+    if n <= 2 * ncols:
+        return x, y
+    fx = np.isfinite(x)
+    if x0 is None or x1 is None:
+        if not fx.any():
+            return x, y
+        lo, hi = float(x[fx][0]), float(x[fx][-1])
+        x0 = lo if x0 is None else x0
+        x1 = hi if x1 is None else x1
+    gap = ~(np.isfinite(y) & fx)
+    width = (float(x1) - float(x0)) / ncols
+    if not width > 0:
+        width = 1.0
+    with np.errstate(invalid="ignore"):
+        col = np.clip(np.floor((np.where(fx, x, x0) - x0) / width), 0, ncols - 1)
+    # a new group at every column change and around every gap row (a gap row is a
+    # group of its own)
+    new = np.ones(n, bool)
+    new[1:] = (col[1:] != col[:-1]) | gap[1:] | gap[:-1]
+    starts = np.flatnonzero(new)
+    gid = np.cumsum(new) - 1
+
+    def first_where(hit: np.ndarray) -> np.ndarray:
+        cand = np.flatnonzero(hit)
+        g = gid[cand]
+        keep = np.ones(len(cand), bool)
+        keep[1:] = g[1:] != g[:-1]
+        return cand[keep]
+
+    ylo = np.where(gap, np.inf, y)        # a gap group's "min" and "max" is its gap row
+    yhi = np.where(gap, -np.inf, y)
+    imin = first_where(ylo == np.minimum.reduceat(ylo, starts)[gid])
+    imax = first_where(yhi == np.maximum.reduceat(yhi, starts)[gid])
+    keep = np.zeros(n, bool)              # in time order; a lone sample once
+    keep[imin] = True
+    keep[imax] = True
+    return x[keep], y[keep]
 
 
 class RunningStats:

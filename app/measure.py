@@ -88,13 +88,33 @@ def main(argv=None) -> int:
     sysa = getattr(w, "system_a", None)
     dash = sysa if sysa is not None else w.dashboard
     plot = sysa.att_plot if sysa is not None else dash.w_pos
-    w.bridge.on("beams" if sysa is not None else "sample",
-                lambda s: received.append(np.asarray(s["t"], float).ravel()))
+    kind = "beams" if sysa is not None else "sample"
+    # the stages of the latency: in the GUI process (the worker's reader thread), on the
+    # GUI thread (bridge delivery), handed to the curves (refresh), painted
+    stage: dict[str, list] = {"GUI process": [], "GUI thread": [], "refresh": []}
+
+    def on_sample(s) -> None:
+        t = np.asarray(s["t"], float).ravel()
+        received.append(t)
+        stage["GUI thread"].append(time.time() - t)
+
+    w.bridge.on(kind, on_sample)
+    if hasattr(w.acq, "post"):
+        orig_post = w.acq.post
+
+        def post(k, payload, *a, **kw):
+            if k == kind:
+                stage["GUI process"].append(time.time() - np.asarray(payload["t"], float))
+            orig_post(k, payload, *a, **kw)
+
+        w.acq.post = post
     orig_refresh = dash.refresh
 
     def refresh() -> None:
         orig_refresh()
         if received:
+            now = time.time()
+            stage["refresh"].extend(now - r for r in received)
             drawn.extend(received)
             received.clear()
 
@@ -129,6 +149,8 @@ def main(argv=None) -> int:
     cpu0 = _cpu_s()
     tcpu0 = twin_cpu()
     wcpu0 = w.acq.worker_cpu_s() if hasattr(w.acq, "worker_cpu_s") else None
+    if args.profile:
+        profiling.reset()                      # the GUI's profile: from Start on
     t0 = time.time()
     w.start()
     tick.start()
@@ -155,6 +177,9 @@ def main(argv=None) -> int:
     med, p90, p99 = (float(np.percentile(a, q)) for q in (50, 90, 99))
     print(f"latency device time -> painted: median {med:.0f} ms, p90 {p90:.0f} ms, "
           f"p99 {p99:.0f} ms, max {float(np.max(a)):.0f} ms ({len(a)} samples)")
+    parts = [f"{k} {np.median(np.concatenate(v)) * 1e3:.0f}" for k, v in stage.items() if v]
+    print("latency by stage (median ms from device time): " + ", ".join(parts)
+          + f", painted {med:.0f}")
     pt = np.array(paints)
     pt = pt[pt >= t0 + 1.0]                     # after the first second
     fps = (len(pt) - 1) / (pt[-1] - pt[0]) if len(pt) > 1 else 0.0

@@ -1,7 +1,18 @@
-"""The look every live plot of the application shares (dashboard and device panels)."""
+"""The look every live plot of the application shares (dashboard and device panels), and
+the cheap way to keep live curves on screen (:class:`LiveCurves`, :class:`Follow`).
+
+Issue 13 measured ≈ 25 ms of the GUI's CPU per dashboard frame; most of it went to
+pen width 1.5 (Qt's wide-line path: drawn segment by segment, 7× the cost of a 1-px
+line), to pyqtgraph's auto range (every item's bounds recomputed at each ``setData``,
+the axes' tick labels regenerated at every frame, and a second paint per frame because
+the range is applied while painting) and to curves holding more points than the plot
+has pixels.  Live curves are therefore 1 px wide, thinned to the plot's width, and
+their ranges follow the data in steps.
+"""
 
 from __future__ import annotations
 
+import numpy as np
 import pyqtgraph as pg
 
 
@@ -19,3 +30,165 @@ def plot_widget(title: str, left: str, bottom: str = "time since start (s)"
         p.getAxis(side).enableAutoSIPrefix(False)
     p.showGrid(x=True, y=True, alpha=0.25)
     return w, p
+
+
+# ---------------------------------------------------------------------- live curves
+#: the time axis of a live plot moves in steps of about this fraction of its span
+#: (its tick labels are redrawn when it moves, not at every display frame)
+X_STEP_FRACTION = 1 / 25
+#: the y range leaves this much room (fraction of the data's span) above and below
+Y_PAD = 0.12
+
+
+def nice_step(span: float, fraction: float = X_STEP_FRACTION) -> float:
+    """1, 2 or 5 × 10^k, the smallest not under ``span * fraction`` (> 0)."""
+    want = max(float(span) * fraction, 1e-9)
+    e = 10.0 ** np.floor(np.log10(want))
+    for m in (1.0, 2.0, 5.0, 10.0):
+        if m * e >= want * (1 - 1e-12):
+            return m * e
+    return 10.0 * e                                         # pragma: no cover
+
+
+class Follow:
+    """One axis of one or more (linked) view boxes following the data, set by the
+    application instead of pyqtgraph's auto range.
+
+    pyqtgraph's auto range recomputes every item's bounds on every ``setData`` and
+    moves the view by a hair at every frame, which redraws the axes' tick labels and
+    paints the plot twice (the range is applied while painting, which asks for another
+    paint).  Here the range changes only when the data leave it (or shrink well inside
+    it): the time axis in steps (:func:`nice_step`), the value axis with some room.
+
+    Zooming or panning an axis with the mouse stops the following (of that axis); the
+    plot's "A" button or its menu's "auto" turns it back on."""
+
+    def __init__(self, views, axis: int):
+        self.views = list(views)
+        self.axis = axis
+        self.on = True
+        self.shown: tuple[float, float] | None = None
+        for vb in self.views:
+            vb.enableAutoRange(axis=axis, enable=False)
+            vb.sigRangeChangedManually.connect(self._manual)
+
+    def _manual(self, mask) -> None:
+        if mask[self.axis]:
+            self.on = False
+
+    def active(self) -> bool:
+        for vb in self.views:
+            if vb.state["autoRange"][self.axis]:        # "A" pressed, or the menu's auto
+                vb.enableAutoRange(axis=self.axis, enable=False)
+                self.on, self.shown = True, None
+        return self.on
+
+    def set(self, lo: float, hi: float) -> bool:
+        """Show ``[lo, hi]`` (when following and it is not shown already)."""
+        if not self.active() or self.shown == (lo, hi):
+            return False
+        vb = self.views[0]
+        if self.axis == 0:
+            vb.setXRange(lo, hi, padding=0)
+        else:
+            vb.setYRange(lo, hi, padding=0)
+        self.shown = (lo, hi)
+        return True
+
+    def follow_x(self, lo: float, hi: float) -> bool:
+        """A time axis: ``[lo, hi]`` widened to whole steps."""
+        if not (np.isfinite(lo) and np.isfinite(hi)):
+            return False
+        step = nice_step(max(hi - lo, 1e-3))
+        a, b = np.floor(lo / step) * step, np.ceil(hi / step) * step
+        if b <= a:
+            b = a + step
+        return self.set(float(a), float(b))
+
+    def follow_y(self, lo: float, hi: float) -> bool:
+        """A value axis: kept while it holds ``[lo, hi]`` and is under twice what they
+        need; else ``[lo, hi]`` with :data:`Y_PAD` of room."""
+        if not (np.isfinite(lo) and np.isfinite(hi)):
+            return False
+        span = hi - lo
+        if span <= 0:
+            span = max(abs(hi) * 1e-3, 1e-9)
+        need = span * (1 + 2 * Y_PAD)
+        if self.shown is not None and self.on:
+            r0, r1 = self.shown
+            if r0 <= lo and hi <= r1 and (r1 - r0) <= 2 * need:
+                return False
+        pad = (need - (hi - lo)) / 2
+        return self.set(float(lo - pad), float(hi + pad))
+
+
+class LiveCurves:
+    """The curves of live plots sharing one time axis (x-linked view boxes).
+
+    :meth:`draw` hands a curve its data thinned to the plot's width in pixels
+    (:func:`app.livedata.minmax_decimate` on the visible time range: the extremes of
+    every pixel column stay) with the cheapest drawing path (no finite check when
+    there is no gap); :meth:`follow` sets the time range from the data and each view
+    box's value range from its curves (:class:`Follow`).  No per-frame auto range."""
+
+    def __init__(self, x_views):
+        self.x = Follow(x_views, 0)
+        self.master = self.x.views[0]
+        self.y: dict[int, Follow] = {}
+        self._extent: dict[int, tuple] = {}      # id(curve) -> (vb, lo, hi)
+        self.drawn_x: tuple | None = None        # (x0, x1, ncols) the curves were thinned for
+
+    def add_view(self, vb) -> None:
+        if id(vb) not in self.y:
+            self.y[id(vb)] = Follow([vb], 1)
+
+    def view_x(self) -> tuple[float, float, int]:
+        """The visible time range and the plots' width in pixels."""
+        (x0, x1), _ = self.master.viewRange()
+        ncols = int(self.master.width()) or 1000
+        return float(x0), float(x1), max(ncols, 50)
+
+    def draw(self, curve, vb, x: np.ndarray, y: np.ndarray) -> None:
+        from app.livedata import minmax_decimate
+        x0, x1, ncols = self.drawn_x or self.view_x()
+        x = np.asarray(x, float)
+        y = np.asarray(y, float)
+        if len(x) > 2 * ncols:                     # only what is visible, ± one sample
+            i0 = max(int(np.searchsorted(x, x0, "left")) - 1, 0)
+            i1 = min(int(np.searchsorted(x, x1, "right")) + 1, len(x))
+            x, y = x[i0:i1], y[i0:i1]
+            x, y = minmax_decimate(x, y, ncols, x0, x1)
+        fin = np.isfinite(y)
+        if fin.all():
+            curve.setData(x, y, connect="all", skipFiniteCheck=True)
+        else:
+            curve.setData(x, y, connect="finite")
+        if fin.any():
+            self._extent[id(curve)] = (id(vb), float(np.min(y[fin])), float(np.max(y[fin])))
+        else:
+            self._extent.pop(id(curve), None)
+
+    def clear(self, curve) -> None:
+        curve.setData([], [])
+        self._extent.pop(id(curve), None)
+
+    def follow(self, t_lo: float, t_hi: float) -> bool:
+        """Set the time range from the data's ``[t_lo, t_hi]``; True when the visible
+        time range or the width changed since the curves were drawn (draw them all)."""
+        if np.isfinite(t_lo) and np.isfinite(t_hi):
+            self.x.follow_x(t_lo, t_hi)
+        now = self.view_x()
+        changed = now != self.drawn_x
+        self.drawn_x = now
+        return changed
+
+    def fit_y(self) -> None:
+        """Each view box's value range from the extents of its curves."""
+        per: dict[int, list] = {}
+        for vbid, lo, hi in self._extent.values():
+            per.setdefault(vbid, []).append((lo, hi))
+        for vbid, f in self.y.items():
+            if vbid in per:
+                lo = min(a for a, _ in per[vbid])
+                hi = max(b for _, b in per[vbid])
+                f.follow_y(lo, hi)

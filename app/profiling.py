@@ -45,6 +45,16 @@ def start() -> None:
     p.enable()
 
 
+def reset() -> None:
+    """Forget what was measured so far (on every thread): profile from here on, e.g.
+    the steady state after a window opened.  A thread's entries made while it is
+    inside a function that was entered before the reset are still counted."""
+    with _lock:
+        profs = list(_profiles)
+    for p in profs:
+        p.clear()
+
+
 def stop(path: str | None = None) -> pstats.Stats | None:
     threading.setprofile(None)
     with _lock:

@@ -33,8 +33,10 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from app.dashboard import ATT_AXES, COLORS, _plot, _set
+from app.dashboard import ATT_AXES, COLORS, GAP_S, _plot
 from app.devicepanels import CameraPanel, DevicePanel
+from app.livedata import break_gaps
+from app.plotstyle import LiveCurves
 from app.qtbridge import Bridge
 from app.systema import AttitudeErrors
 
@@ -79,6 +81,11 @@ class SystemADashboard(QWidget):
                            for c in COLORS]
         self.err_plot, self.err_curves = _plot("Error against the turntable", "error (′)",
                                                ATT_AXES)
+        self.err_plot.setXLink(self.att_plot)
+        views = [w.getPlotItem().vb for w in (self.att_plot, self.err_plot)]
+        self.live = LiveCurves(views)           # thinned curves, ranges set in steps
+        for vb in views:
+            self.live.add_view(vb)
         self.table = QTableWidget(3, 5)
         self.table.setHorizontalHeaderLabels(["axis", "mean (′)", "1σ (′)", "max |e| (′)", "n"])
         self.table.verticalHeader().setVisible(False)
@@ -121,22 +128,32 @@ class SystemADashboard(QWidget):
 
     # ------------------------------------------------------------------ display
     def refresh(self) -> None:
-        if not self._dirty or len(self.data) == 0:
+        """Redraw what changed (nothing while the tab is not on screen: drawn when it
+        is), the curves thinned to the plots' width."""
+        if len(self.data) == 0 or not self.isVisible() or (
+                not self._dirty and self.live.drawn_x == self.live.view_x()):
             return
         self._dirty = False
         d = self.data.series()
-        x = d[:, 0] - (self.t_origin or 0.0)
+        x0 = self.t_origin or 0.0
+        g = break_gaps(np.column_stack([d[:, 0] - x0, d[:, 1:]]), GAP_S)
+        self.live.follow(g[0, 0], g[-1, 0])
+        vb_att, vb_err = self.att_plot.getPlotItem().vb, self.err_plot.getPlotItem().vb
+        x = g[:, 0]
         for j in range(3):
-            _set(self.att_curves[j], x, np.degrees(d[:, 1 + j]))
-            _set(self.ref_curves[j], x, np.degrees(d[:, 4 + j]))
+            self.live.draw(self.att_curves[j], vb_att, x, np.degrees(g[:, 1 + j]))
+            self.live.draw(self.ref_curves[j], vb_att, x, np.degrees(g[:, 4 + j]))
+        self.live.fit_y()
         now = time.monotonic()
         if now - self._last_stats < STATS_EVERY_S:
             self._dirty = True              # the statistics follow at the next turn
             return
         self._last_stats = now
         t, e, table, q = self.data.errors(self.remove_misalignment, d)
+        ge = break_gaps(np.column_stack([t - x0, e]), GAP_S)
         for j in range(3):
-            _set(self.err_curves[j], t - (self.t_origin or 0.0), e[:, j])
+            self.live.draw(self.err_curves[j], vb_err, ge[:, 0], ge[:, 1 + j])
+        self.live.fit_y()
         self.table_values = {a: table[a] for a in ATT_AXES}
         for r, a in enumerate(ATT_AXES):
             st = table[a]
