@@ -33,8 +33,10 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from app.dashboard import ATT_AXES, COLORS, _plot, _set
+from app.dashboard import ATT_AXES, COLORS, GAP_S, _plot
 from app.devicepanels import CameraPanel, DevicePanel
+from app.livedata import break_gaps
+from app.plotstyle import LiveCurves
 from app.qtbridge import Bridge
 from app.systema import AttitudeErrors
 
@@ -79,6 +81,11 @@ class SystemADashboard(QWidget):
                            for c in COLORS]
         self.err_plot, self.err_curves = _plot("Error against the turntable", "error (′)",
                                                ATT_AXES)
+        self.err_plot.setXLink(self.att_plot)
+        views = [w.getPlotItem().vb for w in (self.att_plot, self.err_plot)]
+        self.live = LiveCurves(views)           # thinned curves, ranges set in steps
+        for vb in views:
+            self.live.add_view(vb)
         self.table = QTableWidget(3, 5)
         self.table.setHorizontalHeaderLabels(["axis", "mean (′)", "1σ (′)", "max |e| (′)", "n"])
         self.table.verticalHeader().setVisible(False)
@@ -121,22 +128,32 @@ class SystemADashboard(QWidget):
 
     # ------------------------------------------------------------------ display
     def refresh(self) -> None:
-        if not self._dirty or len(self.data) == 0:
+        """Redraw what changed (nothing while the tab is not on screen: drawn when it
+        is), the curves thinned to the plots' width."""
+        if len(self.data) == 0 or not self.isVisible() or (
+                not self._dirty and self.live.drawn_x == self.live.view_x()):
             return
         self._dirty = False
         d = self.data.series()
-        x = d[:, 0] - (self.t_origin or 0.0)
+        x0 = self.t_origin or 0.0
+        g = break_gaps(np.column_stack([d[:, 0] - x0, d[:, 1:]]), GAP_S)
+        self.live.follow(g[0, 0], g[-1, 0])
+        vb_att, vb_err = self.att_plot.getPlotItem().vb, self.err_plot.getPlotItem().vb
+        x = g[:, 0]
         for j in range(3):
-            _set(self.att_curves[j], x, np.degrees(d[:, 1 + j]))
-            _set(self.ref_curves[j], x, np.degrees(d[:, 4 + j]))
+            self.live.draw(self.att_curves[j], vb_att, x, np.degrees(g[:, 1 + j]))
+            self.live.draw(self.ref_curves[j], vb_att, x, np.degrees(g[:, 4 + j]))
+        self.live.fit_y()
         now = time.monotonic()
         if now - self._last_stats < STATS_EVERY_S:
             self._dirty = True              # the statistics follow at the next turn
             return
         self._last_stats = now
         t, e, table, q = self.data.errors(self.remove_misalignment, d)
+        ge = break_gaps(np.column_stack([t - x0, e]), GAP_S)
         for j in range(3):
-            _set(self.err_curves[j], t - (self.t_origin or 0.0), e[:, j])
+            self.live.draw(self.err_curves[j], vb_err, ge[:, 0], ge[:, 1 + j])
+        self.live.fit_y()
         self.table_values = {a: table[a] for a in ATT_AXES}
         for r, a in enumerate(ATT_AXES):
             st = table[a]
@@ -230,10 +247,12 @@ class WallCameraPanel(CameraPanel):
         super().update_stats(c)
         now, n = time.monotonic(), int(c.get("frames", 0))
         t0, n0 = self._last
-        if t0 is not None and now > t0:
+        if t0 is None or n < n0:
+            self._last = (now, n)
+        elif now - t0 >= 1.0:       # over ≥ 1 s: counters arrive in bursts (82 fps shown at 50)
             lost = int(c.get("missing", 0)) + int(c.get("ring_dropped", 0))
             self.rate.setText(f"{(n - n0) / (now - t0):.1f} fps   lost {lost}")
-        self._last = (now, n)
+            self._last = (now, n)
 
 
 
@@ -260,10 +279,25 @@ class TurntablePanel(DevicePanel):
             self.angles.setText(f"pitch {p:+10.5f}°   yaw {y:+10.5f}°   roll {r:+10.5f}°")
 
 
+def _markers_on_spots(panel, r: int = 4, level: int = 150) -> bool:
+    """Every spot marker of ``panel`` sits on a bright spot of the image shown."""
+    f = panel.frame
+    if f is None or not panel.spot_uv:
+        return False
+    img = np.asarray(f.data)
+    for u, v in panel.spot_uv.values():
+        iu, iv = int(round(u)), int(round(v))
+        win = img[max(iv - r, 0):iv + r + 1, max(iu - r, 0):iu + r + 1]
+        if not (np.isfinite(u) and win.size and win.max() >= level):
+            return False
+    return True
+
+
 def screenshots(out: str, seconds: float = 10.0) -> list[str]:
     """``python -m app.systema_dashboard DIR``: the System A dashboard (misalignment removed)
     and a wall-camera panel on the simulated rig, as ``DIR/app_system_a*.png``."""
     import os
+    import time
     from pathlib import Path
 
     os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
@@ -279,15 +313,25 @@ def screenshots(out: str, seconds: float = 10.0) -> list[str]:
     w = MainWindow(str(SYSTEM_A_RIG))
     w.resize(1400, 900)
     w.show()
+    w.record_path.setText("sessions/system_a.h5")    # not this machine's paths
     w.start()
     _spin(app, seconds)
-    w.system_a.remove_btn.setChecked(True)
+    d = w.system_a
+    end = time.time() + 60           # on a loaded machine the pipeline may lag: wait for data
+    while d.samples < 300 and time.time() < end:
+        _spin(app, 0.5)
+    print(f"System A dashboard: {d.samples} samples")
+    d.remove_btn.setChecked(True)
     _spin(app, 1.0)
     paths = [out_dir / "app_system_a.png", out_dir / "app_system_a_wallcam.png"]
     _save(w, paths[0])
     w.tabs.setCurrentWidget(w.device_tabs)
-    w.device_tabs.setCurrentWidget(w.panels["wall1"])
+    panel = w.panels["wall1"]
+    w.device_tabs.setCurrentWidget(panel)
     _spin(app, 1.0)
+    end = time.time() + 20      # under load the markers trail the image: wait for a frame
+    while time.time() < end and not _markers_on_spots(panel):    # whose spots they mark
+        _spin(app, 0.2)
     _save(w, paths[1])
     w.shutdown()
     return [str(p) for p in paths]
