@@ -248,6 +248,20 @@ class DeviceControl(QWidget):
         self.result = QLabel("" if self.editors else "this driver declares no parameters")
         self.result.setWordWrap(True)
         lay.addWidget(self.result)
+        self.refresh_values()
+
+    def refresh_values(self) -> None:
+        """Show the values the device has where it lives (the rig adds some of its own,
+        e.g. a simulated board's ``clock_sync``): an empty change returns them all."""
+        try:
+            vals = self.acq.configure(self.name, {})
+        except Exception:            # no acquisition (yet): the rig file's values stay
+            return
+        if isinstance(vals, dict):
+            p = self.device.params
+            if isinstance(p, dict):
+                p.update(vals)
+            self.set_values(vals)
 
     # ---------------------------------------------------------------- editors
     def _editor(self, p, value) -> QWidget:

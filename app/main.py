@@ -408,8 +408,8 @@ class MainWindow(QMainWindow):
         line = f"{ts}  {device:<6} {kind:<8} {message}"
         if kind == "ALARM":                # red, as the status bar's fault
             import html
-            self.events.appendHtml(f'<span style="color:#c62828; font-weight:bold">'
-                                   f'{html.escape(line)}</span>')
+            self.events.appendHtml(f'<span style="color:#c62828; font-weight:bold; '
+                                   f'white-space:pre">{html.escape(line)}</span>')
         else:
             self.events.appendPlainText(line)
 

@@ -173,6 +173,9 @@ def test_a_parameter_reaches_the_twin_and_a_bad_value_is_refused(qtbot):
         c = w.controls["1L"]
         p, ed = c.editors["exposure_us"]
         assert p.unit == "us" and ed.text() == "100"
+        # the values the device has in the worker, not the driver's defaults: the rig
+        # runs a simulated board on the host's clock
+        assert c.editors["clock_sync"][1].isChecked() is False
         # the target comes closer (the LEDs brighten as 1/Z²): every comparison is
         # between measurements taken one after the other
         before = _amplitudes(w, qtbot, "1L", 8)
