@@ -397,7 +397,9 @@ class MainWindow(QMainWindow):
         self.n_events += 1
         if ev.kind == "state" and ev.device in self.panels:
             new = ev.data.get("new") if hasattr(ev, "data") else None
-            if new:
+            # a panel with device control shows the engine's link state (counters, 2 Hz):
+            # one source, so a queued event cannot overwrite a newer report
+            if new and getattr(self.panels[ev.device], "control", None) is None:
                 self.panels[ev.device].set_state(new)
         if self.faults.quiet(ev):          # a retry of a device whose alarm is shown
             return
