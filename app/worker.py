@@ -475,6 +475,9 @@ class WorkerAcquisition:
     def open(self) -> "WorkerAcquisition":
         if self.alive:
             return self
+        from devices.shmring import unlink_orphans
+        # blocks of workers that died unseen (this window was killed with its worker)
+        self.counts["shm_orphans_unlinked"] += len(unlink_orphans())
         try:
             self.proc, parent = _Proc.spawn(self.rig_arg, self.options)
         except OSError as exc:
@@ -544,6 +547,10 @@ class WorkerAcquisition:
             self.post("worker", {"state": "dead", "exitcode": code, "message": self.fault,
                                  "recording": rec})
             self._release_shm(unlink=True)
+            # the blocks the display never heard of (the wall cameras' rings, a display
+            # ring made just before the death): their names carry the worker's pid
+            from devices.shmring import unlink_owned_by
+            self.counts["shm_unlinked_after_death"] += len(unlink_owned_by(proc.pid))
         self._release_shm()
 
     def _dispatch(self, kind: str, payload) -> None:

@@ -8,15 +8,80 @@ driver's mmap buffers, a slot is reused ``slots`` frames later: a consumer that 
 later than that sees a newer image in the view, which :meth:`ShmRing.valid` tells
 (the slot's header holds the counter of the frame in it).  Another process can
 attach by ``name`` (:meth:`ShmRing.attach`) and read the same pixels.
+
+Names carry the creating process's id (``posemeter_<pid>_<random>``): a process killed
+before it could unlink its blocks leaves them in ``/dev/shm`` when its ``multiprocessing``
+resource tracker (which unlinks a dead process's blocks) died with it — a SIGKILLed
+process group, an OOM kill of both, a tracker already gone — or before the tracker's
+clean-up has run; then
+whoever learns of its death removes them (:func:`unlink_owned_by`, the GUI when its worker
+died), or anyone later (:func:`unlink_orphans`: blocks whose owner is no longer running,
+swept when a worker starts).
 """
 
 from __future__ import annotations
 
 import mmap
 import os
+import secrets
 from multiprocessing import shared_memory
 
 import numpy as np
+
+PREFIX = "posemeter_"
+SHM_DIR = "/dev/shm"
+
+
+def block_name(pid: int | None = None) -> str:
+    """A new block name owned by process ``pid`` (default: this one)."""
+    return f"{PREFIX}{os.getpid() if pid is None else int(pid)}_{secrets.token_hex(6)}"
+
+
+def owner_of(name: str) -> int | None:
+    """The process id in a block name made by :func:`block_name` (None for other names)."""
+    name = name.lstrip("/")
+    if not name.startswith(PREFIX):
+        return None
+    pid = name[len(PREFIX):].split("_", 1)[0]
+    return int(pid) if pid.isdigit() else None
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:                   # another user's process: running
+        return True
+    return True
+
+
+def _blocks() -> list[str]:
+    try:
+        return [n for n in os.listdir(SHM_DIR) if n.startswith(PREFIX)]
+    except OSError:
+        return []
+
+
+def _unlink(names) -> list[str]:
+    done = []
+    for n in names:
+        try:
+            os.unlink(os.path.join(SHM_DIR, n))
+            done.append(n)
+        except OSError:
+            pass
+    return done
+
+
+def unlink_owned_by(pid: int) -> list[str]:
+    """Remove every block made by process ``pid`` (it died); returns their names."""
+    return _unlink(n for n in _blocks() if owner_of(n) == int(pid))
+
+
+def unlink_orphans() -> list[str]:
+    """Remove the blocks whose owner process is no longer running; returns their names."""
+    return _unlink(n for n in _blocks() if (p := owner_of(n)) is not None and not _alive(p))
 
 
 class ShmRing:
@@ -25,6 +90,8 @@ class ShmRing:
         self.slots, self.shape, self.dtype = int(slots), tuple(shape), np.dtype(dtype)
         n_img = self.slots * int(np.prod(self.shape)) * self.dtype.itemsize
         size = n_img + 8 * self.slots
+        if create and name is None:
+            name = block_name()
         shm = shared_memory.SharedMemory(name=name, create=create, size=size if create else 0)
         self.shm, self.owner = shm, create
         # Map the block with mmap and never unmap it explicitly: the arrays hold the mmap

@@ -68,6 +68,11 @@ def test_worker_starts_streams_and_stops_on_close(qtbot):
     assert w.dashboard.samples == n
 
 
+def _blocks_of(pid: int) -> list[str]:
+    from devices.shmring import owner_of
+    return [n for n in os.listdir("/dev/shm") if owner_of(n) == pid]
+
+
 def test_killed_worker_is_a_fault_and_the_recording_stays_readable(qtbot, tmp_path):
     from core.session import read_session
     w = MainWindow(worker=True)
@@ -80,9 +85,13 @@ def test_killed_worker_is_a_fault_and_the_recording_stays_readable(qtbot, tmp_pa
         w.record_box.setChecked(True)
         w.start()
         qtbot.waitUntil(lambda: w.dashboard.samples >= 5, timeout=20000)
+        w.watch_device("area")                   # the worker makes an image block
+        pid = w.acq.pid
+        qtbot.waitUntil(lambda: bool(_blocks_of(pid)), timeout=10000)
         qtbot.wait(2500)                         # two of the recorder's timed flushes
-        os.kill(w.acq.pid, signal.SIGKILL)
+        os.kill(pid, signal.SIGKILL)
         qtbot.waitUntil(lambda: w.worker_fault is not None, timeout=5000)
+        qtbot.waitUntil(lambda: not _blocks_of(pid), timeout=3000)   # none left in /dev/shm
         assert "died" in w.worker_fault and "-9" in w.worker_fault
         assert "FAULT" in w.status.text() and "readable" in w.status.text()
         assert all(p.state == "faulted" for p in w.panels.values())
