@@ -291,6 +291,7 @@ class SimAreaCamera(_Paced):
         rng = np.random.default_rng(self.params["seed"] + 5)
         self.bank = np.clip(rng.normal(12.0, self.params["noise"], (4, H, W)), 0, 255
                             ).astype(np.uint8)
+        self.bank.flags.writeable = False     # frames without a lit LED are views of it
         self._faults: collections.deque = collections.deque()
         self._last = None
         self._next = None
@@ -307,8 +308,13 @@ class SimAreaCamera(_Paced):
         pass
 
     def render(self, t: float, counter: int) -> np.ndarray:
-        img = self.bank[counter % len(self.bank)].copy()
+        """The image of frame ``counter`` at ``t``: the noise bank's frame with the lit
+        LEDs drawn on a copy — or, with none in view (the far segment's whole approach),
+        the bank frame itself, read-only: no 0.9 MB copy per frame."""
         uv = self.scene.image_points(t)
+        if not len(uv):
+            return self.bank[counter % len(self.bank)]
+        img = self.bank[counter % len(self.bank)].copy()
         s = self.params["blob_sigma_px"]
         amp = 180.0 * self.params["gain"] * self.params["exposure"] / 2000.0
         r = int(np.ceil(4 * s))

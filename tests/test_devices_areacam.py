@@ -127,6 +127,21 @@ def test_simulated_camera_sees_the_inner_ring_and_counts_drops():
     assert cam.counters()["missing"] == int(np.sum(np.diff(c) - 1)) >= 3
 
 
+def test_simulated_camera_copies_only_frames_with_leds_in_view():
+    epoch = time.time()
+    scene = SimpleScene(t0=epoch - 30.0)        # 4 m: the inner ring in view
+    cam = SimAreaCamera("area", scene=scene, epoch=epoch, fps=100)
+    bank = cam.bank.copy()
+    lit = cam.render(epoch, 1)
+    assert lit.flags.writeable and not np.shares_memory(lit, cam.bank)
+    dark = cam.render(epoch + 10.0, 1)          # 40 s: far away, no LED in the camera
+    assert not len(scene.image_points(epoch + 10.0))
+    assert np.shares_memory(dark, cam.bank) and not dark.flags.writeable
+    np.testing.assert_array_equal(dark, bank[1])
+    np.testing.assert_array_equal(cam.bank, bank)   # drawing the LEDs left the bank alone
+    assert (lit != bank[1]).any()
+
+
 def test_replay_of_a_recorded_session_stream(tmp_path):
     from core.session import SessionRecorder
     imgs = np.random.default_rng(3).integers(0, 255, (5, 24, 32)).astype(np.uint8)
