@@ -169,7 +169,8 @@ class _Worker:
         r = os.times()
         return {"acq": st, "running": self.acq.running, "twin_pids": _twin_pids(self.acq),
                 "recording": None if self.acq.recording is None else self.acq.recording.path,
-                "worker": {"cpu_s": r.user + r.system, **self.out.stats}}
+                "worker": {"cpu_s": r.user + r.system, **self.out.stats,
+                           "threads_cpu_s": threads_cpu_s()}}
 
     # ------------------------------------------------------------ calls
     def call(self, name: str, args: tuple, kw: dict) -> Any:
@@ -742,6 +743,21 @@ class WorkerAcquisition:
     def describe(self) -> dict[str, Any]:
         return {"name": self.cfg.name, "path": self.cfg.path, "simulated": self.simulated,
                 "worker_pid": self.pid}
+
+
+def threads_cpu_s() -> dict[str, float]:
+    """CPU seconds of every live thread of this process, by thread name (threads of one
+    name summed): where the worker's CPU goes, without a profiler's per-call overhead."""
+    out: dict[str, float] = {}
+    tick = os.sysconf("SC_CLK_TCK")
+    for t in threading.enumerate():
+        try:
+            with open(f"/proc/self/task/{t.native_id}/stat") as fh:
+                parts = fh.read().rsplit(")", 1)[1].split()
+        except (OSError, TypeError, IndexError):
+            continue
+        out[t.name] = out.get(t.name, 0.0) + (int(parts[11]) + int(parts[12])) / tick
+    return out
 
 
 def _proc_cpu_s(pid: int) -> float:

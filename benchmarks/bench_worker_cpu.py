@@ -123,11 +123,43 @@ def measure(rig: str | None, seconds: float, record: bool = False,
             "lost": lost, "ring_dropped": ring, "skipped": skipped, "delivered": delivered}
 
 
+def measure_worker(rig: str | None, seconds: float,
+                   view=("1L", "1R", "2L", "2R", "area")) -> dict:
+    """The same through the real worker process (``app.worker``, as the window runs it,
+    display frames of ``view`` sent): CPU by thread from the worker's own counters."""
+    sys.path.insert(0, str(ROOT))
+    from app.worker import WorkerAcquisition
+    acq = WorkerAcquisition(rig)
+    acq.open()
+    acq.set_view(list(view))
+    time.sleep(0.5)
+    load0 = os.getloadavg()
+
+    def snap():
+        return dict((getattr(acq, "_worker_stats", None) or {}).get("threads_cpu_s", {}))
+    acq.start()
+    time.sleep(1.0)                               # the first counters after Start
+    th0, w0, tw0, t0 = snap(), acq.worker_cpu_s(), acq.twin_cpu_s(), time.time()
+    time.sleep(seconds)
+    th1, w1, tw1, wall = snap(), acq.worker_cpu_s(), acq.twin_cpu_s(), time.time() - t0
+    st = acq.stats()
+    acq.close()
+    by = {n: (v - th0.get(n, 0.0)) / wall for n, v in th1.items()}
+    lost = sum(int(c.get("missing", 0)) for n, c in st.items() if n != "engine")
+    ring = sum(int(c.get("ring_dropped", 0)) for n, c in st.items() if n != "engine")
+    eng = st.get("engine", {})
+    return {"threads": by, "process": (w1 - w0) / wall, "twins": (tw1 - tw0) / wall,
+            "wall": wall, "load": (load0, os.getloadavg()), "lost": lost, "ring_dropped": ring,
+            "skipped": sum(int(v) for k, v in eng.items() if k.endswith(".dropped_items")),
+            "delivered": sum(int(c.get("delivered", 0)) for n, c in st.items()
+                             if n != "engine")}
+
+
 def _table(d: dict) -> list[str]:
     rows = sorted(d["threads"].items(), key=lambda kv: -kv[1])
     out = ["| thread | CPU (% of one core) |", "|---|---:|"]
     out += [f"| `{n}` | {100 * v:.1f} |" for n, v in rows if v >= 0.002]
-    out += [f"| **acquisition process** | **{100 * d['process']:.1f}** |",
+    out += [f"| **acquisition process (sum)** | **{100 * d['process']:.1f}** |",
             f"| twins' own process (sim server) | {100 * d['twins']:.1f} |"]
     return out
 
@@ -157,8 +189,10 @@ def main(argv=None) -> int:
     ap.add_argument("--seconds", type=float, default=15.0)
     ap.add_argument("--record", action="store_true")
     ap.add_argument("--scalar-parser", action="store_true")
+    ap.add_argument("--worker", action="store_true", help="through the worker process")
     a = ap.parse_args(argv)
-    d = measure(a.rig, a.seconds, a.record, a.scalar_parser)
+    d = measure_worker(a.rig, a.seconds) if a.worker else \
+        measure(a.rig, a.seconds, a.record, a.scalar_parser)
     print("\n".join(_table(d)))
     print(_summary(d))
     return 0

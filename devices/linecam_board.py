@@ -85,6 +85,8 @@ class ClockMap:
 
 class LineBoard(SerialDevice):
     KIND = "linecam"
+    #: shortest time between two reads of the port while streaming (s)
+    READ_INTERVAL_S = 0.005
     PARAMS = (
         Param("url", "", "socket://127.0.0.1:5000", str,
               doc="pyserial port or URL: /dev/ttyUSB0, socket://host:port, loop://"),
@@ -109,6 +111,7 @@ class LineBoard(SerialDevice):
         self._held: list[Frame] = []          # data frames that arrived while waiting for acks
         self._last_counter: int | None = None
         self._last_frame_t = 0.0
+        self._last_read = 0.0
         self.applied: dict[str, int] = {}     # what the board acknowledged, by opcode name
         self.pixels: int | None = None
         self.clock = ClockMap()
@@ -295,6 +298,13 @@ class LineBoard(SerialDevice):
         if self._held:
             out, self._held = self._held, []
             return out
+        # at most one read per READ_INTERVAL_S: a board at 2 kHz whose bytes arrive in
+        # small pieces would otherwise wake its thread (and the GIL) hundreds of times a
+        # second for a few frames each; the frames wait in the OS buffer meanwhile
+        rest = self._last_read + self.READ_INTERVAL_S - time.monotonic()
+        if rest > 0:
+            time.sleep(min(rest, timeout))
+        self._last_read = time.monotonic()
         frames = self._consume(read_available(self.port, timeout))
         mono = time.monotonic()
         if frames:

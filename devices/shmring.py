@@ -103,6 +103,15 @@ class ShmRing:
         finally:
             os.close(fd)
         shm.close()                           # its own mapping: nothing refers to it yet
+        if not create:
+            # Python < 3.13 registers an attached block with this process's resource
+            # tracker, which would unlink it (and warn) when this process ends: the block
+            # is its creator's
+            try:
+                from multiprocessing import resource_tracker
+                resource_tracker.unregister(shm._name, "shared_memory")
+            except Exception:                 # pragma: no cover - newer Pythons
+                pass
         self.images = np.frombuffer(mm, self.dtype, n_img // self.dtype.itemsize
                                     ).reshape((self.slots,) + self.shape)
         self.counters = np.frombuffer(mm, np.int64, self.slots, offset=n_img)
