@@ -2,7 +2,8 @@
 
 :func:`install` gives the main window an *Acquisition* menu (Start, Stop, Record, each
 with its key), keys for the tabs, and *Help ▸ Keyboard shortcuts* (F1), a table of every
-key — the window's and the wall-calibration wizard's (:data:`app.wallcal.SHORTCUTS`),
+key — the window's, the wall-calibration wizard's (:data:`app.wallcal.SHORTCUTS`) and
+the total-station page's (:data:`app.surveypage.SHORTCUTS`),
 from the same tables the keys are made from, so the list cannot drift from the keys.
 """
 
@@ -32,9 +33,11 @@ WINDOW = (("F5", "Start the acquisition"),
 
 def rows() -> list[tuple[str, str, str]]:
     """Every shortcut: (where, keys, what it does)."""
+    from app.surveypage import SHORTCUTS as SURVEY
     from app.wallcal import SHORTCUTS
     out = [("window", k, t) for k, t in WINDOW]
     out += [("wall calibration", k, t) for k, _name, t in SHORTCUTS]
+    out += [("total station", k, t) for k, _name, t in SURVEY]
     return out
 
 

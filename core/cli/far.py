@@ -11,31 +11,33 @@ import numpy as np
 from core.cli import argtypes as at
 from core.cli.common import warn
 from core.cli.registry import Command
+from core.far.chain import (
+    calibrate_linecams,
+    match_inputs,
+    read_intrinsics,
+    read_obs,
+    report_lines,
+    rig_record,
+)
 from core.far.linecal import (
     DEFAULT_REFINEMENT,
     REFINEMENTS,
-    calibrate_rig,
     format_table1,
     format_table2,
 )
 from core.far.linecam import (
     OK,
     STATUS_TEXT,
-    intrinsics_from_dict,
     locate,
     observation_matrix,
     rig_from_dict,
 )
 from core.far.peaks import DEFAULT_ESTIMATOR, ESTIMATORS, find_peaks
-from core.far.survey import DUPLICATES, match_ids, read_points
+from core.far.survey import DUPLICATES, read_points
 from core.io.arrays import load_signals
 from core.io.errors import InputError
-from core.io.fileio import read_json, read_table, write_json, write_table
+from core.io.fileio import read_json, write_json, write_table
 from core.stats import position_stats
-
-
-def _read_obs(path):
-    return read_table(path, ["id", "camera", "u"], numeric=["u"])
 
 
 def _add_duplicates(p, what: str) -> None:
@@ -71,52 +73,19 @@ def _add_calibrate(p: argparse.ArgumentParser) -> None:
 
 def _run_calibrate(args) -> int:
     pts = read_points(args.points, args.points_format, args.units, args.duplicates)
-    obs = _read_obs(args.obs)
-    spec = read_json(args.intrinsics)
-    cams = spec.get("cameras")
-    if not isinstance(cams, dict) or not cams:
-        raise InputError("'cameras' must be an object of line cameras "
-                         "{\"1L\": {\"f_px\": ..., \"u0\": ...}, ...}", args.intrinsics)
-    intr = {str(k): intrinsics_from_dict(str(k), v, args.intrinsics) for k, v in cams.items()}
-    camcol = obs["camera"]
-    unknown = np.flatnonzero(~np.isin(camcol, list(intr)))
-    if unknown.size:
-        k = int(unknown[0])
-        raise obs.error(f"unknown camera {str(camcol[k])!r}; {args.intrinsics} has "
-                        f"{', '.join(intr)}", k)
-    used = [n for n in intr if np.any(camcol == n)]
-    for n in used:
-        m = camcol == n
-        out = np.flatnonzero(m & ((obs["u"] < -0.5) | (obs["u"] > intr[n].pixels - 0.5)))
-        if out.size:
-            raise obs.error(f"u = {obs['u'][out[0]]} is off the {intr[n].pixels}-pixel sensor of "
-                            f"camera {n}; 0 … {intr[n].pixels - 1} is needed", int(out[0]))
-    match = match_ids(pts.ids, obs["id"])
-    keep = np.isin(obs["id"], match.matched)
-    from core.far.linecam import LineRig
-    dummy = LineRig(tuple(intr[n].with_extrinsics(np.eye(3), 0.0, 0.0) for n in used))
-    ids, U = observation_matrix(dummy, obs["id"][keep], camcol[keep], obs["u"][keep],
-                                args.obs, obs.lines[keep])
-    order = {pid: i for i, pid in enumerate(pts.ids)}
-    S = pts.xyz[[order[i] for i in ids]]
-    cal = calibrate_rig([intr[n] for n in used], ids, S, U, args.refine, args.sigma_px,
-                        tuple(args.survey_sigma), file=args.obs)
-    out = cal.as_dict()
-    out["points_file"] = str(args.points)
-    out["points_read"] = pts.summary()
-    out["id_matching"] = match.summary()
+    obs = read_obs(args.obs)
+    intr = read_intrinsics(args.intrinsics)
+    inp = match_inputs(pts, obs, intr, args.obs, args.intrinsics)
+    cal = calibrate_linecams(inp, args.refine, args.sigma_px, tuple(args.survey_sigma))
+    out = rig_record(cal, pts, inp, args.points)
     write_json(args.output, out)
     if pts.dropped or pts.reduced:
         print(f"posemeter: {pts.summary()}", file=sys.stderr)
+    match = inp.match
     if len(match.obs_only) or len(match.survey_only):   # after success: one error line else
         warn(f"id matching: {match.summary()}; unmatched ids are not used")
-    if cal.stats is not None:
-        print(format_table1(cal.stats, f"Table 1: calibration points ({args.refine} refinement, "
-                                       f"{len(ids)} points, {len(used)} cameras)"))
-    for name, r in cal.per_camera.items():
-        if name != "noise_estimate":
-            print(f"camera {name}: {r['points']} points, RMS {r['rms_image_px']:.3f} px, "
-                  f"{r['rms_plane_mm']:.2f} mm from the viewing planes")
+    for line in report_lines(cal, inp):
+        print(line)
     return 0
 
 
@@ -157,7 +126,7 @@ def _add_locate(p):
 
 def _run_locate(args) -> int:
     rig = rig_from_dict(read_json(args.rig), args.rig)
-    obs = _read_obs(args.obs)
+    obs = read_obs(args.obs)
     ids, U = observation_matrix(rig, obs["id"], obs["camera"], obs["u"], args.obs, obs.lines)
     res = locate(rig, U, method=args.method)
     ok = res.ok

@@ -327,10 +327,14 @@ class RigCalibration:
 
 def calibrate_rig(intrinsics: Mapping[str, LineIntrinsics] | Sequence[LineIntrinsics],
                   ids, S, U, method: str = DEFAULT_REFINEMENT, sigma_px: float | None = None,
-                  survey_sigma: tuple[float, float] = (2.0, 2.0), file: str = "") -> RigCalibration:
+                  survey_sigma: tuple[float, float] = (2.0, 2.0), file: str = "",
+                  progress=None) -> RigCalibration:
     """Calibrate every camera of ``intrinsics`` (columns of ``U``) from surveyed ``S``.
 
     ``sigma_px`` (joint only): pixel noise; None estimates it (:func:`estimate_noise`).
+    ``progress(done, total, what)``, if given, is called before each stage (each camera,
+    the bundle, the reconstruction, the covariance); an exception it raises stops the
+    calibration there (the GUI's Cancel).
 
     ``ids`` ``(N,)`` point ids, ``S`` ``(N, 3)`` surveyed mm, ``U`` ``(N, C)`` pixels
     (NaN where a camera has no observation of that point).
@@ -340,8 +344,15 @@ def calibrate_rig(intrinsics: Mapping[str, LineIntrinsics] | Sequence[LineIntrin
     intr = list(intrinsics.values()) if isinstance(intrinsics, Mapping) else list(intrinsics)
     S = np.asarray(S, float)
     U = np.asarray(U, float)
+    total = len(intr) + (1 if method == "joint" else 0) + 2
+
+    def step(k: int, what: str) -> None:
+        if progress is not None:
+            progress(k, total, what)
+
     cams = []
     for c, ci in enumerate(intr):
+        step(c, f"camera {ci.name}")
         m = np.isfinite(U[:, c])
         R, t1, t3 = linear_extrinsics(S[m], ci.normalise(U[m, c]), ci.name, file)
         if method in ("plane", "image"):
@@ -351,6 +362,7 @@ def calibrate_rig(intrinsics: Mapping[str, LineIntrinsics] | Sequence[LineIntrin
     noise = None
     if method == "joint":
         # start the bundle from eq. (10), which also gives the noise levels
+        step(len(intr), "bundle adjustment (all cameras and points)")
         cams = [refine_camera(ci, cam.R, cam.t1, cam.t3, S[np.isfinite(U[:, c])],
                               U[np.isfinite(U[:, c]), c], "plane")
                 for c, (ci, cam) in enumerate(zip(intr, cams))]
@@ -364,13 +376,16 @@ def calibrate_rig(intrinsics: Mapping[str, LineIntrinsics] | Sequence[LineIntrin
         rp = _plane_residuals(cam.R, cam.t1, cam.t3, S[m], cam.normalise(U[m, c]))
         per[cam.name] = {"points": int(m.sum()), "rms_image_px": float(np.sqrt(np.mean(ri ** 2))),
                          "rms_plane_mm": float(np.sqrt(np.mean(rp ** 2)))}
+    step(total - 2, "reconstruction of the calibration points (Table 1)")
     loc = locate(rig, U)
     stats = position_stats(loc.points[loc.ok], S[loc.ok]) if loc.ok.any() else None
     if noise is None:
         noise = estimate_noise(cams, S, U)
     per["noise_estimate"] = {"sigma_px": noise[0], "sigma_survey_mm": noise[1],
                              "sigma_px_used": sigma_px or noise[0]}
+    step(total - 1, "covariance of the extrinsics")
     cov = extrinsics_covariance(cams, S, U, sigma_px or noise[0], survey_sigma, method)
+    step(total, "done")
     return RigCalibration(rig, method, np.asarray(ids), S, loc.points, stats, per, cov)
 
 
