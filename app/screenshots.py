@@ -3,8 +3,8 @@
 Runs the window offscreen on the simulated rigs (far: ``resources/rig_simulated.json``;
 near: ``resources/app_rig_near.json``; the far dashboard also at 1024×640), the wizard on a
 simulated wall with clicks near the true feature positions (and one refused click on blank
-wall), and the report page on the session recorded meanwhile; writes ``app_*.png`` into
-DIR.
+wall), the report page on the session recorded meanwhile and the total-station page
+(:mod:`app.surveyshots`); writes ``app_*.png`` into DIR.
 """
 
 from __future__ import annotations
@@ -102,6 +102,8 @@ def main(out: str) -> int:
     w.close()
     if session.exists():
         session.unlink()
+    from app.surveyshots import shots
+    shots(app, out_dir)                          # the total-station page
     return 0
 
 

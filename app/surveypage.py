@@ -67,7 +67,7 @@ SHORTCUTS = (("Ctrl+O", "open", "open the total-station file (step 1)"),
              ("Alt+Right", "next", "next step (when not blocked)"),
              ("Alt+Left", "back", "previous step"))
 RESIDUAL_COLS = ("id", "cams", "X (mm)", "Y (mm)", "Z (mm)", "ΔX (mm)", "ΔY (mm)", "ΔZ (mm)",
-                 "|Δ| (mm)", "δ (%)", "image RMS (px)")
+                 "|Δ| (mm)", "δ (%)", "RMS u (px)")
 
 
 class _Num(QTableWidgetItem):
@@ -310,6 +310,9 @@ class SurveyPage(QWidget):
         self.residual_table = _table(RESIDUAL_COLS)
         self.residual_table.horizontalHeader().setSectionResizeMode(QHeaderView.ResizeToContents)
         self.residual_table.horizontalHeader().setStretchLastSection(True)
+        self.residual_table.horizontalHeaderItem(len(RESIDUAL_COLS) - 1).setToolTip(
+            "RMS over the cameras of the surveyed point projected by the calibrated camera "
+            "minus its observed u: a large one points at a wrong observation")
         self.residual_table.setSortingEnabled(True)
         lay.addWidget(self.residual_table, 1)
         return w
@@ -615,7 +618,7 @@ class SurveyPage(QWidget):
         self.thread.cancelled.connect(self._cancelled)
         th = self.thread
         _RUNNING.add(th)
-        th.finished.connect(lambda: _RUNNING.discard(th))
+        th.finished.connect(lambda: (th.wait(), _RUNNING.discard(th)))   # deleted once ended
         self.progress.setRange(0, 0)
         self.progress.setStyleSheet("")
         self.cal_status.setStyleSheet("")

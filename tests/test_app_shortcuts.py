@@ -70,6 +70,8 @@ def test_window_keys_and_the_help_list(qtbot, monkeypatch):
         d = shortcuts.ShortcutsDialog(w)
         listed = {d.table.item(r, 1).text() for r in range(d.table.rowCount())}
         assert {"F5", "Shift+F5", "Ctrl+R", "Ctrl+Z", "Ctrl+Return"} <= listed
-        assert d.table.rowCount() == len(shortcuts.WINDOW) + len(SHORTCUTS)
+        from app.surveypage import SHORTCUTS as SURVEY
+        assert d.table.rowCount() == len(shortcuts.WINDOW) + len(SHORTCUTS) + len(SURVEY)
+        assert "total station" in {d.table.item(r, 0).text() for r in range(d.table.rowCount())}
     finally:
         w.shutdown()
