@@ -3,10 +3,11 @@
 PART ``system_b`` (default with ``system_a``): the window offscreen on the simulated rigs
 (far: ``resources/rig_simulated.json``; near: ``resources/app_rig_near.json``; the far
 dashboard also at 1024×640), the wizard on a simulated wall with clicks near the true
-feature positions (and one refused click on blank wall), and the report page on the session
-recorded meanwhile.  PART ``system_a``: the System A dashboard (misalignment removed) and a
-wall-camera panel on the simulated System A rig
-(:func:`app.systema_dashboard.screenshots`).  Writes ``app_*.png`` into DIR.
+feature positions (and one refused click on blank wall), the report page on the session
+recorded meanwhile and the total-station page (:mod:`app.surveyshots`).  PART
+``system_a``: the System A dashboard (misalignment removed) and a wall-camera panel on the
+simulated System A rig (:func:`app.systema_dashboard.screenshots`).  Writes ``app_*.png``
+into DIR.
 """
 
 from __future__ import annotations
@@ -117,6 +118,8 @@ def _system_b(out: str) -> None:
     w.close()
     if session.exists():
         session.unlink()
+    from app.surveyshots import shots
+    shots(app, out_dir)                          # the total-station page
 
 
 if __name__ == "__main__":
