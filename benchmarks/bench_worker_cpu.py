@@ -173,12 +173,22 @@ def _summary(d: dict) -> str:
 
 def run() -> str:
     seconds = float(os.environ.get("POSEMETER_WORKER_BENCH_S", "20"))
-    lines = [f"## Worker CPU by thread (`benchmarks/bench_worker_cpu.py`), {seconds:g} s",
-             "", "The worker's work (`Acquisition` as `app/worker.py` runs it) without a "
-             "window, per thread from `/proc/self/task/*/stat`, and the twins' own process.",
-             ""]
-    for title, rig, rec in (("default System B rig, recording", None, True),):
-        d = measure(rig, seconds, rec)
+    lines = [f"## Worker CPU by thread (`benchmarks/bench_worker_cpu.py`), {seconds:g} s per run",
+             "", "Default System B rig (4 boards × 2 kHz raw, camera 60 fps, tilt). CPU per "
+             "thread from `/proc/self/task/*/stat` (% of one core), and of the twins' own "
+             "process (sim server). Through the worker process as the window runs it (the "
+             "panels' display frames sent), and the worker's work without a window "
+             "(`Acquisition`, 250-batch coalesced queues), with the boards' frame-by-frame "
+             "parser for comparison. A profiler would put the parser first (it makes 10⁵ "
+             "calls/s and cProfile charges each); thread CPU time does not.", ""]
+    runs = (("worker process (`app.worker`), display frames of 1L–2R and area",
+             lambda: measure_worker(None, seconds)),
+            ("without a window, recording a session", lambda: measure(None, seconds, True)),
+            ("without a window, not recording", lambda: measure(None, seconds)),
+            ("without a window, not recording, frame-by-frame parser (before)",
+             lambda: measure(None, seconds, False, True)))
+    for title, fn in runs:
+        d = fn()
         lines += [f"### {title}", "", *_table(d), "", _summary(d), ""]
     return "\n".join(lines)
 

@@ -495,10 +495,16 @@ _HEAD24 = np.dtype([("sync", "S4"), ("type", "u1"), ("cam", "u1"), ("mode", "u1"
 
 
 def _encode_many(ftype: int, camera: int, mode: int, flags, counters, t_us, n_items,
-                 payloads: list) -> bytes:
-    """Many frames at once (a simulated board's transmit batch): the header fields are
-    packed by numpy, only the two CRCs are computed frame by frame."""
+                 payload: np.ndarray, plen) -> bytes:
+    """Many frames at once (a simulated board's transmit batch) in one buffer: headers and
+    payloads (``payload`` (n, L) bytes, the first ``plen[i]`` of row i used) placed by
+    numpy, only the two CRCs computed frame by frame (on views of the buffer)."""
     n = len(counters)
+    plen = np.broadcast_to(np.asarray(plen, np.int64), (n,))
+    size = OVERHEAD + plen
+    off = np.zeros(n + 1, np.int64)
+    np.cumsum(size, out=off[1:])
+    out = np.empty(int(off[-1]), np.uint8)
     h = np.zeros(n, _HEAD24)
     h["sync"] = SYNC
     h["type"], h["cam"], h["mode"] = ftype, camera, mode
@@ -506,26 +512,36 @@ def _encode_many(ftype: int, camera: int, mode: int, flags, counters, t_us, n_it
     h["counter"] = np.asarray(counters, np.int64) & 0xFFFFFFFF
     h["t"] = t_us
     h["n"] = n_items
-    h["len"] = [len(p) for p in payloads]
-    hb = h.tobytes()
-    out = []
-    crc_hqx, zcrc, pack = binascii.crc_hqx, zlib.crc32, _CRC32.pack
-    for i in range(n):
-        head = hb[24 * i:24 * i + 24]
-        body = head[4:] + crc_hqx(head[4:], 0xFFFF).to_bytes(2, "little") + payloads[i]
-        out.append(SYNC)
-        out.append(body)
-        out.append(pack(zcrc(body)))
-    return b"".join(out)
+    h["len"] = plen
+    start = off[:-1]
+    out[start[:, None] + np.arange(24)] = h.view(np.uint8).reshape(n, 24)
+    width = payload.shape[1] if payload.ndim == 2 else 0
+    if width:
+        if np.all(plen == width):                       # every frame the same size
+            body = out.reshape(n, -1)[:, HEADER_SIZE:HEADER_SIZE + width]
+            body[...] = payload
+        else:
+            use = np.arange(width) < plen[:, None]
+            idx = start[:, None] + HEADER_SIZE + np.arange(width)
+            out[idx[use]] = payload[use]
+    mv = memoryview(out)
+    crc_hqx, zcrc = binascii.crc_hqx, zlib.crc32
+    sl = start.tolist()
+    hc = np.array([crc_hqx(mv[i + 4:i + 24], 0xFFFF) for i in sl], "<u2")
+    out[start[:, None] + np.arange(24, 26)] = hc.view(np.uint8).reshape(n, 2)
+    ends = (off[1:] - TRAILER_SIZE).tolist()
+    cc = np.array([zcrc(mv[i + 4:e]) for i, e in zip(sl, ends)], "<u4")
+    out[off[1:, None] - TRAILER_SIZE + np.arange(4)] = cc.view(np.uint8).reshape(n, 4)
+    mv.release()
+    return out.tobytes()
 
 
 def encode_raw_many(camera: int, counters, t_us, lines: np.ndarray, flags) -> bytes:
     """Raw frames for every row of ``lines`` (n, pixels); equal to joining :func:`encode_raw`."""
     lines = np.ascontiguousarray(lines, dtype="<u2")
-    b = lines.tobytes()
-    w = lines.shape[1] * 2
-    return _encode_many(T_DATA, camera, MODE_RAW, flags, counters, t_us, lines.shape[1],
-                        [b[i * w:(i + 1) * w] for i in range(len(lines))])
+    n, px = lines.shape
+    return _encode_many(T_DATA, camera, MODE_RAW, flags, counters, t_us, px,
+                        lines.view(np.uint8).reshape(n, 2 * px), 2 * px)
 
 
 def encode_peaks_many(camera: int, counters, t_us, peaks: np.ndarray, has: np.ndarray,
@@ -537,9 +553,7 @@ def encode_peaks_many(camera: int, counters, t_us, peaks: np.ndarray, has: np.nd
     rec["pos"] = np.clip(np.round(peaks[:, 0] * 65536.0), 0, 2**32 - 1)
     rec["amp"] = np.clip(np.round(peaks[:, 1]), 0, 65535)
     rec["width"] = np.clip(np.round(peaks[:, 2] * 256.0), 0, 65535)
-    b = rec.tobytes()
-    s = _PEAK.itemsize
     has = np.asarray(has, bool)
-    pl = [b[i * s:(i + 1) * s] if has[i] else b"" for i in range(len(peaks))]
     return _encode_many(T_DATA, camera, MODE_PEAKS, flags, counters, t_us,
-                        has.astype(np.uint16), pl)
+                        has.astype(np.uint16), rec.view(np.uint8).reshape(len(rec), -1),
+                        _PEAK.itemsize * has)

@@ -62,3 +62,21 @@ def test_blocks_rendered_ahead_are_the_bytes_of_tick_by_tick_frames(mode, ticks)
     da, oa = ahead._prepared(k, k + 3)
     dt, ot = tick._prepared(k, k + 3)
     assert bytes(da[oa[0]:oa[-1]]) == bytes(dt[ot[0]:ot[-1]])
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**31), st.integers(1, 30), st.integers(1, 300))
+def test_batch_encoders_equal_joined_single_frames(seed, n, px):
+    rng = np.random.default_rng(seed)
+    ks = rng.integers(0, 2**33, n)                     # counters wrap at 2^32
+    t_us = rng.integers(0, 2**50, n)
+    flags = rng.integers(0, 256, n)
+    lines = rng.integers(0, 4096, (n, px)).astype(np.uint16)
+    assert P.encode_raw_many(3, ks, t_us, lines, flags) == b"".join(
+        P.encode_raw(3, int(k), int(t), ln, int(f)) for k, t, ln, f in zip(ks, t_us, lines, flags))
+    pk = np.column_stack([rng.uniform(-5, 5000, n), rng.uniform(0, 70000, n),
+                          rng.uniform(0, 300, n)])
+    has = rng.random(n) < 0.6
+    assert P.encode_peaks_many(3, ks, t_us, pk, has, flags) == b"".join(
+        P.encode_peaks(3, int(k), int(t), pk[i:i + 1] if has[i] else pk[:0], int(f))
+        for i, (k, t, f) in enumerate(zip(ks, t_us, flags)))
