@@ -18,7 +18,8 @@ the CLI's for the same files.
    red; the per-axis RMSE and δ max/mean above (seed 001 Table 1).
 5. **Points and cameras** — three projections (X–Y, X–Z, Y–Z; pyqtgraph's OpenGL view
    needs PyOpenGL, which the project does not ship): surveyed points, the worst ones,
-   the unmatched ones, each camera's position and viewing direction.
+   the unmatched ones, each camera's position and viewing direction, and the point
+   selected in the residual or match table.
 6. **Save RIG.json** — atomic, asks before overwriting a file.
 
 *Next* is blocked while a step is incomplete, with the reason beside it; bad input is the
@@ -153,6 +154,9 @@ class SurveyPage(QWidget):
         self.thread: CalibrationThread | None = None
         self.job_revision = -1
         self.confirm = self._ask            # tests put an answering stand-in here
+        self._read_choice = ("auto", "error")  # format, duplicates of the points shown
+        self.selected: str | None = None    # the point selected in a table, drawn in the view
+        self._sel_items: list = []
         self._build()
         self.refresh()
 
@@ -257,6 +261,8 @@ class SurveyPage(QWidget):
         self.match_info = _label("")
         lay.addWidget(self.match_info)
         self.match_table = _table(["id", "X (mm)", "Y (mm)", "Z (mm)", "status"])
+        self.match_table.itemSelectionChanged.connect(
+            lambda: self._table_selected(self.match_table))
         lay.addWidget(self.match_table, 1)
         return w
 
@@ -314,6 +320,8 @@ class SurveyPage(QWidget):
             "RMS over the cameras of the surveyed point projected by the calibrated camera "
             "minus its observed u: a large one points at a wrong observation")
         self.residual_table.setSortingEnabled(True)
+        self.residual_table.itemSelectionChanged.connect(
+            lambda: self._table_selected(self.residual_table))
         lay.addWidget(self.residual_table, 1)
         return w
 
@@ -347,6 +355,9 @@ class SurveyPage(QWidget):
         side.addWidget(self.b_zoom, 0, Qt.AlignLeft)
         self.view_info = _label("")
         side.addWidget(self.view_info)
+        self.sel_info = _label("")
+        self.sel_info.setStyleSheet(f"color: {RED}")
+        side.addWidget(self.sel_info)
         side.addStretch(1)
         grid.addLayout(side, 1, 1)
         lay.addLayout(grid, 1)
@@ -457,7 +468,12 @@ class SurveyPage(QWidget):
                 box.setCurrentText(val)
                 box.blockSignals(False)
         if not self._may_discard(f"Reading {Path(path).name}"):
-            return self.model.points is not None
+            for box, val in zip((self.fmt, self.dup), self._read_choice):   # as read
+                box.blockSignals(True)
+                box.setCurrentText(val)
+                box.blockSignals(False)
+            return False
+        self._read_choice = (self.fmt.currentText(), self.dup.currentText())
         f = self.fmt.currentText()
         err = self.model.load_points(path, None if f == "auto" else f, self.dup.currentText())
         self._show_points(err)
@@ -748,8 +764,10 @@ class SurveyPage(QWidget):
         m = self.model
         for pw in self.views.values():
             pw.getPlotItem().clear()
+        self._sel_items = []
         if m.points is None:
             self.view_info.setText("")
+            self.sel_info.setText("")
             return
         xyz = m.points.xyz
         used = np.zeros(len(xyz), bool)
@@ -795,6 +813,48 @@ class SurveyPage(QWidget):
         else:
             lines.append("cameras appear once calibrated")
         self.view_info.setText("<br>".join(_h(s) for s in lines))
+        self._draw_selection()
+
+    def _table_selected(self, t: QTableWidget) -> None:
+        rows = {i.row() for i in t.selectedItems()}
+        if len(rows) == 1:
+            it = t.item(rows.pop(), 0)
+            if it is not None:
+                self.select_point(it.text())
+
+    def select_point(self, pid: str | None) -> None:
+        """Mark point ``pid`` in the three projections (a table row was selected)."""
+        self.selected = pid
+        self._draw_selection()
+
+    def _draw_selection(self) -> None:
+        for p, item in self._sel_items:
+            p.removeItem(item)
+        self._sel_items = []
+        m, pid = self.model, self.selected
+        if pid is None or m.points is None or pid not in set(m.points.ids.astype(str)):
+            self.sel_info.setText("")
+            return
+        xyz = m.points.xyz[list(m.points.ids.astype(str)).index(pid)]
+        for (a, b), pw in self.views.items():
+            p = pw.getPlotItem()
+            mark = pg.ScatterPlotItem([xyz[a]], [xyz[b]], size=18, symbol="+",
+                                      pen=pg.mkPen("#c62828", width=2), brush=None)
+            txt = pg.TextItem(pid, color="#c62828", anchor=(-0.2, 1.2))
+            txt.setPos(xyz[a], xyz[b])
+            for item in (mark, txt):
+                p.addItem(item)
+                self._sel_items.append((p, item))
+        extra = ""
+        if m.result_valid:
+            r = m.residuals()
+            k = np.flatnonzero(r["ids"] == pid)
+            if k.size and np.isfinite(r["delta_percent"][k[0]]):
+                dx, dy, dz = r["d"][k[0]]
+                extra = (f"; ΔX {dx:.2f}, ΔY {dy:.2f}, ΔZ {dz:.2f} mm, δ "
+                         f"{r['delta_percent'][k[0]]:.3f} %")
+        self.sel_info.setText(f"selected {_h(pid)} at ({xyz[0]:.0f}, {xyz[1]:.0f}, "
+                              f"{xyz[2]:.0f}) mm{_h(extra)} (red +)")
 
     def _zoom_toggled(self, on: bool) -> None:
         """The head (cameras ± 1 m) or all points and cameras."""

@@ -61,6 +61,7 @@ def shots(app, out_dir: Path) -> list[Path]:
         page.go(3)
         _spin(app, 0.5)
         save("residuals")
+        page.residual_table.selectRow(0)             # the worst point, marked in the view
         page.go(4)
         _spin(app, 0.5)
         save("view")

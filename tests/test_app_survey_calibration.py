@@ -355,3 +355,47 @@ def test_the_model_is_qt_free(sim):
     assert m.load_points(sim / "points.gsi") is None
     shutil.copy(sim / "OBS.csv", sim / "obs_copy.csv")
     assert m.load_obs(sim / "obs_copy.csv") is None and m.blocked("obs").startswith("open the")
+
+
+def test_a_selected_row_is_marked_in_the_projections(qtbot, page, sim):
+    import pyqtgraph as pg
+    w = page
+    w.load(str(sim / "points.gsi"))
+    w.load_obs(str(sim / "OBS.csv"))
+    w.load_intrinsics(str(sim / "INTRINSICS.json"))
+    calibrate_and_wait(qtbot, w)
+    w.go(3)
+    t = w.residual_table
+    worst = t.item(0, 0).text()                            # sorted by δ: the worst first
+    t.selectRow(0)
+    assert w.selected == worst
+    w.go(4)
+    assert w.sel_info.text().startswith(f"selected {worst} at (")
+    assert f"δ {cell(t, 0, 'δ (%)')} %" in w.sel_info.text()
+    for pw in w.views.values():
+        texts = [i.textItem.toPlainText() for i in pw.getPlotItem().items
+                 if isinstance(i, pg.TextItem)]
+        assert worst in texts
+    w.go(1)
+    w.match_table.selectRow(3)
+    other = w.match_table.item(3, 0).text()
+    assert w.selected == other and w.sel_info.text().startswith(f"selected {other}")
+    w.go(4)
+    texts = [i.textItem.toPlainText() for i in w.views[(0, 1)].getPlotItem().items
+             if isinstance(i, pg.TextItem)]
+    assert other in texts and worst not in texts
+
+
+def test_a_refused_reread_keeps_the_choices_shown(qtbot, page, sim):
+    w = page
+    w.load(str(sim / "points.gsi"))
+    w.load_obs(str(sim / "OBS.csv"))
+    w.load_intrinsics(str(sim / "INTRINSICS.json"))
+    calibrate_and_wait(qtbot, w)
+    w.confirm = Asked(False)
+    w.go(0)
+    w.dup.setCurrentText("first")                         # would re-read: asks, refused
+    assert w.confirm.questions
+    assert w.dup.currentText() == "error" and w.model.result_valid
+    w.fmt.setCurrentText("csv")
+    assert w.fmt.currentText() == "auto" and w.model.result_valid
