@@ -399,3 +399,35 @@ def test_a_refused_reread_keeps_the_choices_shown(qtbot, page, sim):
     assert w.dup.currentText() == "error" and w.model.result_valid
     w.fmt.setCurrentText("csv")
     assert w.fmt.currentText() == "auto" and w.model.result_valid
+
+
+def test_the_page_is_usable_at_1024x640_in_the_window(qtbot, sim):
+    from app.main import MainWindow
+    w = MainWindow()
+    qtbot.addWidget(w)
+    w.resize(1024, 640)
+    w.show()
+    qtbot.waitExposed(w)
+    try:
+        page = w.survey
+        page.confirm = Asked(True)
+        w.tabs.setCurrentWidget(page)
+        page.load(str(sim / "points.gsi"))
+        page.load_obs(str(sim / "OBS.csv"))
+        page.load_intrinsics(str(sim / "INTRINSICS.json"))
+        calibrate_and_wait(qtbot, page)
+        page.go(3)
+        qtbot.wait(100)
+        assert page.residual_table.viewport().height() >= 250
+        h = page.residual_table.horizontalHeader()
+        assert all(h.sectionSize(c) >= h.fontMetrics().horizontalAdvance(
+            page.residual_table.horizontalHeaderItem(c).text()) for c in range(h.count()))
+        page.go(4)
+        qtbot.wait(100)
+        for pw in page.views.values():
+            assert pw.height() >= 150 and pw.width() >= 250
+        for b in (page.b_next, page.b_back):               # the navigation stays on screen
+            top_left = b.mapTo(w, b.rect().topLeft())
+            assert 0 <= top_left.y() and top_left.y() + b.height() <= w.height()
+    finally:
+        w.shutdown()
