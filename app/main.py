@@ -173,6 +173,15 @@ class MainWindow(QMainWindow):
         if autostart:
             self.start()
 
+    @property
+    def dashboard_samples(self) -> int:
+        """Samples the dashboards drew since Start: System B's and, on a System A rig, the
+        System A dashboard's (on that rig System B's stays at 0)."""
+        n = self.dashboard.samples
+        if self.system_a is not None:
+            n += self.system_a.samples
+        return n
+
     def _system_a_panel(self, d):
         """The panel of a System A device (wall camera, turntable), else None."""
         spec = next((s for s in self.acq.cfg.devices if s.name == d.name), None)
@@ -384,7 +393,7 @@ class MainWindow(QMainWindow):
             return
         self.status.setText(f"{run}   frames delivered {frames}   lost {lost + ring}   "
                             f"not processed {self.pipeline_dropped}   "
-                            f"dashboard samples {self.dashboard.samples}   events {self.n_events}")
+                            f"dashboard samples {self.dashboard_samples}   events {self.n_events}")
         self.status.setToolTip(
             "Since the last Start.\n"
             f"frames delivered: frames the devices gave the host ({frames})\n"

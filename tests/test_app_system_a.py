@@ -36,6 +36,12 @@ def test_system_a_dashboard_live_statistics_and_recording(window, qtbot, tmp_pat
                     and d.table_values.get("pitch") is not None
                     and d.table_values["pitch"].n >= 100,
                     timeout=120000)     # includes the worker's start on a loaded machine
+
+    def status_samples():                       # the status bar counts this dashboard's samples
+        text = w.status.text()
+        return int(text.split("dashboard samples")[1].split()[0]) if "dashboard samples" in text else 0
+    qtbot.waitUntil(lambda: status_samples() >= 150, timeout=20000)
+    assert w.dashboard.samples == 0             # System B's dashboard has none on this rig
     raw = dict(d.table_values)
     # raw errors carry the turntable base's misalignment, (1.5, -2, 1)' in the twin
     assert abs(raw["yaw"].mean) > 1.0
