@@ -71,10 +71,11 @@ class BeamsPipeline:
                     self.stats["overwritten"] += 1      # too late: the slot holds a newer frame
                     continue
                 last = self._last.get(cam)
-                det = tracker.update(f.data, 1 if last is None else f.counter - last)
-                if ring is not None and not ring.valid(f.counter):
-                    self.stats["overwritten"] += 1      # reused while it was being measured
-                    continue
+                keep = None if ring is None else (lambda ring=ring, c=f.counter: ring.valid(c))
+                det = tracker.update(f.data, 1 if last is None else f.counter - last, keep)
+                if det is None:
+                    self.stats["overwritten"] += 1      # reused while it was being measured:
+                    continue                            # the tracker took nothing from it
                 self._last[cam] = f.counter
                 self.stats["full_search"] += det.full_search
                 if det.full_search and len(det.ids) == 2 and det.found.all():

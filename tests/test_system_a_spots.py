@@ -202,3 +202,47 @@ def test_skipped_frames_predicted_with_step_no_full_search(sim):
         assert np.all(np.hypot(*(u - tr.uv[i]).T) < 0.5)
     T_blind, _ = run(False)
     assert T_blind.full_searches > 0
+
+
+@pytest.mark.parametrize("torn_at", [3, 40])        # while the wall learns; after a loss
+def test_a_torn_frame_is_discarded_and_leaves_the_tracker_as_it_was(sim, torn_at):
+    """A live reader measures a frame in its shared-memory slot; if the producer reused
+    the slot meanwhile (``keep`` says False) the tracker returns None and takes nothing
+    from it: afterwards it measures bit for bit as a tracker that never saw that frame —
+    same spots, same learned wall, same marks.  Frame ``torn_at`` is half of itself and
+    half of a frame 60 samples on (the spots elsewhere); at 40 the spots were blocked
+    for five frames before, so the torn frame goes through the full-frame search."""
+    w = sim.walls[0]
+    r = WallRenderer(w.camera, wall_marks(w), WallLook(), seed=0)
+    tr = beam_spots(sim, 0, samples=np.arange(0, 400, 2))
+    pk = tr.peak.copy()
+    pk[35:40] = np.nan
+    frames = [r.render(i, tr.uv[i], tr.cov[i], pk[i]) for i in range(80)]
+    torn = frames[torn_at].copy()
+    later = r.render(0, tr.uv[torn_at + 60], tr.cov[torn_at + 60], pk[torn_at + 60])
+    torn[torn.shape[0] // 2:] = later[torn.shape[0] // 2:]
+    start = {s: tr.uv[0, j] + (4, -3) for j, s in enumerate(tr.spots)}
+    A, B = SpotTracker(dict(start)), SpotTracker(dict(start))
+    calls = []
+    out_a, out_b = [], []
+    for i, f in enumerate(frames):
+        if i == torn_at:
+            wall_before = A.wall.sum.copy()
+            assert A.update(torn, keep=lambda: calls.append(1) or False) is None
+            assert calls == [1]
+            assert np.array_equal(A.wall.sum, wall_before)
+            out_a.append(A.update(f, 2, keep=lambda: True))    # the next frame, one later
+            out_b.append(B.update(f, 2))
+            continue
+        out_a.append(A.update(f, keep=lambda: True))
+        out_b.append(B.update(f))
+    for da, db in zip(out_a, out_b):
+        np.testing.assert_array_equal(da.uv, db.uv)
+        np.testing.assert_array_equal(da.sigma, db.sigma)
+        assert da.full_search == db.full_search
+    np.testing.assert_array_equal(A.wall.sum, B.wall.sum)
+    np.testing.assert_array_equal(A.wall.count, B.wall.count)
+    np.testing.assert_array_equal(A.marks, B.marks)
+    assert (A.full_searches, A.frames, A.noise) == (B.full_searches, B.frames, B.noise)
+    ok = np.isfinite(pk[:80, 0])
+    assert np.max(np.abs(np.array([d.uv for d in out_a])[ok] - tr.uv[:80][ok])) < 0.5

@@ -42,6 +42,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from itertools import permutations
+from typing import Callable
 
 import cv2
 import numpy as np
@@ -140,18 +141,24 @@ class SpotTracker:
         self.corrected = 0                   # spot fits made on flat-fielded windows
 
     # ------------------------------------------------------------------ per frame
-    def update(self, img, step: int = 1) -> SpotDetections:
+    def update(self, img, step: int = 1, keep: Callable[[], bool] | None = None
+               ) -> SpotDetections | None:
         """Spots of the next frame; ``step``: frames since the previous one given (a live
         consumer that had to skip frames says how many passed: the prediction and its
         window grow with it; beyond ``max_step`` the spots are searched in the whole
-        frame and take the candidates nearest their last positions)."""
+        frame and take the candidates nearest their last positions).
+
+        ``keep``: for a frame read in place from a buffer its producer may reuse (a
+        shared-memory slot), called once the spots are measured and before anything is
+        learned from the frame.  False (the buffer was overwritten meanwhile, so what was
+        read may mix two frames) discards the frame: None is returned and the tracker is
+        left exactly as it was — its spots, the learned wall and the marks never take in
+        a torn frame."""
         img = np.asarray(img)
         step = max(int(step), 1)
-        if step > self.params.max_step:             # too long a gap to extrapolate over
-            for st in self.states:
-                st.lost, st.prev = True, None
         if img.ndim != 2:
             raise ValueError(f"a frame must be 2-D (H, W), got shape {img.shape}")
+        undo = (self.noise, self.marks, self._mark_resp, self.full_searches, self.corrected)
         if self.noise is None:
             self.noise = estimate_noise(img)
         if self.wall is None and self.params.static_wall:
@@ -162,13 +169,22 @@ class SpotTracker:
         rms = np.full(S, np.nan)
         nsat = np.zeros(S, int)
         found = np.zeros(S, bool)
+        gap = step > P.max_step            # too long a gap to extrapolate over
         # 1–2: window search around the predictions of the spots being tracked
-        todo = [s for s, st in enumerate(self.states) if not st.lost or not st.started]
+        todo = [s for s, st in enumerate(self.states)
+                if gap or not st.lost or not st.started]
         coarse = {}
         for s in todo:
             st = self.states[s]
-            h = min(P.search_px * step, P.start_search_px) if st.started else P.start_search_px
-            c = self._search_window(img, self._predict(st, step), h)
+            if gap:
+                if st.started:
+                    continue                # searched in the whole frame below
+                h = P.start_search_px
+                c = self._search_window(img, st.uv, h)
+            else:
+                h = min(P.search_px * step, P.start_search_px) if st.started \
+                    else P.start_search_px
+                c = self._search_window(img, self._predict(st, step), h)
             if c is not None:
                 coarse[s] = c
         if coarse:
@@ -179,6 +195,17 @@ class SpotTracker:
             full = True
             self.full_searches += 1
             self._full_search(img, missing, res, rms, nsat, found)
+        learning = self.wall is not None and self.wall.learning
+        if keep is not None:
+            if learning:                    # what the wall learns is this frame, as checked
+                img = self.wall.pixels_to_learn(img)
+            if not keep():
+                (self.noise, self.marks, self._mark_resp, self.full_searches,
+                 self.corrected) = undo
+                return None
+        if gap:
+            for st in self.states:
+                st.lost, st.prev = True, None
         # update the states
         out_uv = np.full((S, 2), np.nan)
         for s, st in enumerate(self.states):
@@ -196,7 +223,7 @@ class SpotTracker:
                 st.lost = True
                 st.prev = None
         self.frames += 1
-        if self.wall is not None:
+        if learning:
             smax = max(float(st.shape[0]) for st in self.states)
             self.wall.learn(img, out_uv, 4.5 * smax + 4)
         smaj, smin, ang = shape_of(np.nan_to_num(res, nan=1.0))

@@ -124,6 +124,24 @@ class StaticWall:
         self._ok[v0:v1, u0:u1] = ok
 
     @property
+    def learning(self) -> bool:
+        """True while :meth:`learn` still takes pixels in (the first ``n_learn`` frames,
+        then the boxes that spots covered until they hold ``n_learn`` samples)."""
+        return self.frames < self.n_learn or bool(self.boxes)
+
+    def pixels_to_learn(self, img) -> np.ndarray:
+        """A copy of what :meth:`learn` reads of ``img``: the whole frame while the first
+        ``n_learn`` come, then only the boxes still learning (the rest left 0, pages never
+        touched) — for a reader that must check the frame was not overwritten before
+        learning from it."""
+        if self.frames < self.n_learn:
+            return np.array(img, copy=True)
+        out = np.zeros_like(img)
+        for v0, v1, u0, u1 in self.boxes:
+            out[v0:v1, u0:u1] = img[v0:v1, u0:u1]
+        return out
+
+    @property
     def ready(self) -> bool:
         return self.frames >= self.n_min
 
