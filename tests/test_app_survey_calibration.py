@@ -355,3 +355,79 @@ def test_the_model_is_qt_free(sim):
     assert m.load_points(sim / "points.gsi") is None
     shutil.copy(sim / "OBS.csv", sim / "obs_copy.csv")
     assert m.load_obs(sim / "obs_copy.csv") is None and m.blocked("obs").startswith("open the")
+
+
+def test_a_selected_row_is_marked_in_the_projections(qtbot, page, sim):
+    import pyqtgraph as pg
+    w = page
+    w.load(str(sim / "points.gsi"))
+    w.load_obs(str(sim / "OBS.csv"))
+    w.load_intrinsics(str(sim / "INTRINSICS.json"))
+    calibrate_and_wait(qtbot, w)
+    w.go(3)
+    t = w.residual_table
+    worst = t.item(0, 0).text()                            # sorted by δ: the worst first
+    t.selectRow(0)
+    assert w.selected == worst
+    w.go(4)
+    assert w.sel_info.text().startswith(f"selected {worst} at (")
+    assert f"δ {cell(t, 0, 'δ (%)')} %" in w.sel_info.text()
+    for pw in w.views.values():
+        texts = [i.textItem.toPlainText() for i in pw.getPlotItem().items
+                 if isinstance(i, pg.TextItem)]
+        assert worst in texts
+    w.go(1)
+    w.match_table.selectRow(3)
+    other = w.match_table.item(3, 0).text()
+    assert w.selected == other and w.sel_info.text().startswith(f"selected {other}")
+    w.go(4)
+    texts = [i.textItem.toPlainText() for i in w.views[(0, 1)].getPlotItem().items
+             if isinstance(i, pg.TextItem)]
+    assert other in texts and worst not in texts
+
+
+def test_a_refused_reread_keeps_the_choices_shown(qtbot, page, sim):
+    w = page
+    w.load(str(sim / "points.gsi"))
+    w.load_obs(str(sim / "OBS.csv"))
+    w.load_intrinsics(str(sim / "INTRINSICS.json"))
+    calibrate_and_wait(qtbot, w)
+    w.confirm = Asked(False)
+    w.go(0)
+    w.dup.setCurrentText("first")                         # would re-read: asks, refused
+    assert w.confirm.questions
+    assert w.dup.currentText() == "error" and w.model.result_valid
+    w.fmt.setCurrentText("csv")
+    assert w.fmt.currentText() == "auto" and w.model.result_valid
+
+
+def test_the_page_is_usable_at_1024x640_in_the_window(qtbot, sim):
+    from app.main import MainWindow
+    w = MainWindow()
+    qtbot.addWidget(w)
+    w.resize(1024, 640)
+    w.show()
+    qtbot.waitExposed(w)
+    try:
+        page = w.survey
+        page.confirm = Asked(True)
+        w.tabs.setCurrentWidget(page)
+        page.load(str(sim / "points.gsi"))
+        page.load_obs(str(sim / "OBS.csv"))
+        page.load_intrinsics(str(sim / "INTRINSICS.json"))
+        calibrate_and_wait(qtbot, page)
+        page.go(3)
+        qtbot.wait(100)
+        assert page.residual_table.viewport().height() >= 250
+        h = page.residual_table.horizontalHeader()
+        assert all(h.sectionSize(c) >= h.fontMetrics().horizontalAdvance(
+            page.residual_table.horizontalHeaderItem(c).text()) for c in range(h.count()))
+        page.go(4)
+        qtbot.wait(100)
+        for pw in page.views.values():
+            assert pw.height() >= 150 and pw.width() >= 250
+        for b in (page.b_next, page.b_back):               # the navigation stays on screen
+            top_left = b.mapTo(w, b.rect().topLeft())
+            assert 0 <= top_left.y() and top_left.y() + b.height() <= w.height()
+    finally:
+        w.shutdown()
