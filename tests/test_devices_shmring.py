@@ -1,6 +1,11 @@
 """Shared-memory image rings do not outlive their process in /dev/shm: names carry the
 owner's pid, and a killed owner's blocks are removed by whoever learns of its death
-(``unlink_owned_by``) or by the next sweep (``unlink_orphans``); a live owner's stay."""
+(``unlink_owned_by``) or by the next sweep (``unlink_orphans``); a live owner's stay.
+
+The blocks are made by a child that is then SIGKILLed together with its multiprocessing
+resource tracker (which would otherwise unlink a lone dead process's blocks), as a process
+group is; they are named for a *stand-in owner* process the test controls, so that other
+processes on the machine sweeping orphans cannot take them before the test looks."""
 
 from __future__ import annotations
 
@@ -8,7 +13,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -17,13 +21,13 @@ from devices.shmring import PREFIX, ShmRing, block_name, owner_of, unlink_orphan
 
 ROOT = Path(__file__).resolve().parent.parent
 
-# the owner and its multiprocessing resource tracker (which would otherwise unlink the
-# blocks of a process that died alone) SIGKILLed together, as a process group is
 CHILD = """
 import os, signal, sys
 from multiprocessing import resource_tracker
-from devices.shmring import ShmRing
-rings = [ShmRing(3, (16, 8)), ShmRing(2, (4, 4), 'uint16')]
+from devices.shmring import ShmRing, block_name
+owner = int(sys.argv[1])
+rings = [ShmRing(3, (16, 8), name=block_name(owner)),
+         ShmRing(2, (4, 4), 'uint16', name=block_name(owner))]
 rings[0].slot(0)[:] = 7
 rings[0].commit(0)
 print(' '.join(r.name for r in rings), flush=True)
@@ -33,18 +37,24 @@ os.kill(os.getpid(), signal.SIGKILL)
 """
 
 
-def _killed_owner() -> tuple[int, list[str]]:
-    p = subprocess.Popen([sys.executable, "-c", CHILD], stdin=subprocess.PIPE,
+def _exists(n: str) -> bool:
+    return os.path.exists(f"/dev/shm/{n.lstrip('/')}")
+
+
+def _left_behind(owner: int) -> list[str]:
+    p = subprocess.Popen([sys.executable, "-c", CHILD, str(owner)], stdin=subprocess.PIPE,
                          stdout=subprocess.PIPE, text=True, cwd=ROOT,
                          env={**os.environ, "PYTHONPATH": str(ROOT)})
     names = p.stdout.readline().split()
-    assert all(os.path.exists(f"/dev/shm/{n}") for n in names)
     p.stdin.write("\n")
     p.stdin.flush()
     assert p.wait(10) == -signal.SIGKILL
-    time.sleep(0.5)
-    assert all(os.path.exists(f"/dev/shm/{n}") for n in names)     # left behind
-    return p.pid, names
+    assert all(_exists(n) for n in names)                # nobody removed them
+    return names
+
+
+def _stand_in():
+    return subprocess.Popen([sys.executable, "-c", "import time; time.sleep(120)"])
 
 
 def test_names_carry_the_owner_pid():
@@ -55,26 +65,36 @@ def test_names_carry_the_owner_pid():
         assert block_name() != block_name()
     finally:
         r.close()
-    assert not os.path.exists(f"/dev/shm/{r.name}")
+    assert not _exists(r.name)
 
 
-def test_a_killed_owners_blocks_are_removed_by_who_saw_it_die():
-    pid, names = _killed_owner()
-    # another process can still read what the dead one wrote
-    r = ShmRing.attach(names[0], 3, (16, 8))
-    assert r.valid(0) and np.all(r.images[0] == 7)
-    assert sorted(unlink_owned_by(pid)) == sorted(names)
-    assert not any(os.path.exists(f"/dev/shm/{n}") for n in names)
-    assert unlink_owned_by(pid) == []
+def test_a_dead_owners_blocks_are_removed_by_who_saw_it_die():
+    owner = _stand_in()
+    try:
+        names = _left_behind(owner.pid)
+        # another process can still read what the dead one wrote
+        r = ShmRing.attach(names[0], 3, (16, 8))
+        assert r.valid(0) and np.all(r.images[0] == 7)
+        assert owner.pid not in [owner_of(n) for n in unlink_orphans()]   # owner "alive"
+        assert all(_exists(n) for n in names)
+        assert sorted(unlink_owned_by(owner.pid)) == sorted(names)
+        assert not any(_exists(n) for n in names) and unlink_owned_by(owner.pid) == []
+    finally:
+        owner.kill()
+        owner.wait()
 
 
 def test_orphans_swept_and_live_owners_blocks_kept():
     mine = ShmRing(2, (4, 4))
+    owner = _stand_in()
     try:
-        pid, names = _killed_owner()
+        names = _left_behind(owner.pid)
+        owner.kill()
+        owner.wait()
         swept = unlink_orphans()
-        assert set(names) <= set(swept) and mine.name.lstrip("/") not in swept
-        assert not any(os.path.exists(f"/dev/shm/{n}") for n in names)
-        assert os.path.exists(f"/dev/shm/{mine.name.lstrip('/')}")
+        assert mine.name.lstrip("/") not in swept and _exists(mine.name)
+        # swept here (or, on a shared machine, by another process's sweep just before)
+        assert not any(_exists(n) for n in names)
     finally:
+        owner.kill()
         mine.close()
