@@ -33,7 +33,7 @@ from PySide6.QtWidgets import (
 )
 
 from app.livedata import RingBuffer, RunningStats, break_gaps
-from app.plotstyle import LiveCurves, plot_widget
+from app.plotstyle import LiveCurves, live_curve, plot_widget
 from app.qtbridge import Bridge
 
 ARCMIN = 60.0 * 180.0 / np.pi          # rad → arcmin
@@ -50,6 +50,9 @@ SEGMENT_HOLD_S = 1.5
 STAT_ROWS = ("n", "mean", "1σ", "max |e|")
 #: a step in time larger than this (s) is not bridged by a curve (segment changes, stops)
 GAP_S = 1.0
+#: the range and latency read-outs change this often (s), the statistics table this often
+NUMBERS_S = 0.25
+TABLE_S = 0.5
 
 
 def _label(label: QLabel, text: str, style: str | None = None) -> None:
@@ -84,8 +87,7 @@ def _plot(title: str, ylabel: str, names, colors=COLORS) -> tuple[pg.PlotWidget,
     w, p = plot_widget(title, ylabel)
     w.setMinimumHeight(80)
     set_title(w, title, [(n, c, False) for n, c in zip(names, colors)])
-    curves = [p.plot(pen=pg.mkPen(c, width=1), name=n, connect="finite")
-              for n, c in zip(names, colors)]
+    curves = [live_curve(p, pg.mkPen(c, width=1), n) for n, c in zip(names, colors)]
     return w, curves
 
 
@@ -113,6 +115,7 @@ class Dashboard(QWidget):
         self.newest_t: float | None = None
         self.health: dict[str, dict] = {}    # segment -> SegmentHealth.as_dict()
         self._n_refresh = 0
+        self._numbers_at = self._table_at = -np.inf   # last update of the labels' numbers
         self._stale: set[str] = set()        # rings with rows the curves do not show yet
         self._build()
         bridge.on("sample", self.add_sample, self)
@@ -182,7 +185,7 @@ class Dashboard(QWidget):
         pi.vb.sigResized.connect(lambda: self.vb_z.setGeometry(pi.vb.sceneBoundingRect()))
         self.w_att, self.c_att = _plot("Attitude", "deg", ATT_AXES)
         dashed = [pg.mkPen(c, width=1, style=Qt.DashLine) for c in (COLORS[0], COLORS[2])]
-        self.c_tilt = [self.w_att.getPlotItem().plot(pen=p, name=f"tilt {n}", connect="finite")
+        self.c_tilt = [live_curve(self.w_att.getPlotItem(), p, f"tilt {n}")
                        for p, n in zip(dashed, ("pitch", "roll"))]
         set_title(self.w_att, "Attitude", [(n, c, False) for n, c in zip(ATT_AXES, COLORS)]
                   + [("tilt pitch", COLORS[0], True), ("tilt roll", COLORS[2], True)])
@@ -308,15 +311,13 @@ class Dashboard(QWidget):
                 f"{h['segment'].upper()} segment FAULT: solved {h['solved']} of "
                 f"{h['expected']} ({100 * h['solved'] / max(h['expected'], 1):.0f} %)"
                 + (f" — likely {h['cause']}" if h.get("cause") else "") for h in faults)
-            self.health_label.setText(text)
-            self.health_label.setStyleSheet("color: #b00020; font-weight: bold")
+            _label(self.health_label, text, "color: #b00020; font-weight: bold")
         elif self.health:
-            self.health_label.setText("  ".join(
+            _label(self.health_label, "  ".join(
                 f"{k}: {100 * h['solved'] / max(h['expected'], 1):.0f} % solved"
-                for k, h in sorted(self.health.items()) if h.get("expected")))
-            self.health_label.setStyleSheet("color: #444")
+                for k, h in sorted(self.health.items()) if h.get("expected")), "color: #444")
         else:
-            self.health_label.setText("")
+            _label(self.health_label, "")
 
     def reset_stats(self) -> None:
         self.pos_stats.reset()
@@ -368,7 +369,10 @@ class Dashboard(QWidget):
             _label(self.lag_label, "latency — (stopped)", "color: #444")
             _label(self.range_label, "range: —" if self.last_range is None else
                    f"last range Z = {self.last_range / 1000:.2f} m (stopped)")
-        else:
+        elif time.monotonic() - self._numbers_at >= NUMBERS_S:
+            # numbers that change at every frame, at a rate one can read (each new text
+            # repaints part of the window)
+            self._numbers_at = time.monotonic()
             if self.last_range is not None:
                 _label(self.range_label, f"range Z = {self.last_range / 1000:.2f} m")
             if self.newest_t is not None and seg != "none":
@@ -378,7 +382,8 @@ class Dashboard(QWidget):
         if self._stale or self._n_refresh == 0 or self.live.drawn_x != self.live.view_x():
             self._draw()
         self._n_refresh += 1
-        if self._n_refresh % 5 == 1:            # numbers at 5 Hz are plenty to read
+        if time.monotonic() - self._table_at >= TABLE_S:
+            self._table_at = time.monotonic()
             self._update_table()
 
     def _draw(self) -> None:
@@ -391,8 +396,12 @@ class Dashboard(QWidget):
         p = break_gaps(self.pos.snapshot(), GAP_S)
         a = break_gaps(self.att.snapshot(), GAP_S)
         tl = break_gaps(self.tilt.snapshot(), GAP_S)
-        lo = min((r[0, 0] for r in (p, a, tl) if len(r)), default=np.nan)
-        hi = max((r[-1, 0] for r in (p, a, tl) if len(r)), default=np.nan)
+        # the time range of the measurements (the tilt sensor's ring may reach further
+        # back: what it holds before them is not on screen); the tilt's alone before
+        # the first measurement
+        meas = [r for r in (p, a) if len(r)] or [r for r in (tl,) if len(r)]
+        lo = min((r[0, 0] for r in meas), default=np.nan)
+        hi = max((r[-1, 0] for r in meas), default=np.nan)
         if self.live.follow(lo, hi):            # a new time range: every curve again
             stale = {"pos", "att", "tilt"}
         live = self.live
@@ -433,11 +442,15 @@ class Dashboard(QWidget):
             vals = [str(n)] + (["—"] * 3 if n == 0 else
                                [f"{st.mean[j]:.3f}", f"{st.std[j]:.3f}", f"{st.mx[j]:.3f}"])
             for r, v in enumerate(vals):
-                it = QTableWidgetItem(v)
-                it.setTextAlignment(Qt.AlignRight | Qt.AlignVCenter)
-                self.table.setItem(r, c, it)
+                it = self.table.item(r, c)
+                if it is None:
+                    it = QTableWidgetItem(v)
+                    it.setTextAlignment(Qt.AlignRight | Qt.AlignVCenter)
+                    self.table.setItem(r, c, it)
+                elif it.text() != v:            # a changed cell repaints, not the table
+                    it.setText(v)
         ref = REFERENCES.get(self.reference, self.reference)
-        self.table_note.setText(f"Statistics since the last reset; attitude against the {ref}.")
+        _label(self.table_note, f"Statistics since the last reset; attitude against the {ref}.")
         self.table_note.setToolTip(
             "Statistics since the last reset. Position error: far segment per outer LED against "
             "the simulated truth, near segment the ring centre"

@@ -417,6 +417,16 @@ class MainWindow(QMainWindow):
         super().closeEvent(event)
 
 
+def settle_gc() -> None:
+    """Once the window is built: Python's garbage collector leaves every object alive
+    now (modules, Qt wrappers, pyqtgraph items: a few hundred thousand, alive as long as
+    the window) out of its collections.  A full collection walked them all: 176 ms with
+    the GUI thread stopped, measured by ``python -m app.measure --stalls`` (issue 13)."""
+    import gc
+    gc.collect()
+    gc.freeze()
+
+
 def main(rig: str | None = None, argv: list[str] | None = None) -> int:
     """Run the application; ``rig`` a rig file (``None``: the simulated rig)."""
     app = QApplication.instance() or QApplication(list(argv) if argv else sys.argv[:1])
@@ -424,6 +434,7 @@ def main(rig: str | None = None, argv: list[str] | None = None) -> int:
     win = MainWindow(rig, autostart=rig is None)
     desktop.attach(win, rig)            # Help ▸ About, POSEMETER_QUIT_AFTER
     win.show()
+    settle_gc()
     try:
         return int(app.exec())
     finally:

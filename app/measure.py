@@ -32,6 +32,8 @@ import os
 import resource
 import time
 
+import numpy as np
+
 STALL_MS = 50.0
 TICK_MS = 10
 
@@ -39,6 +41,130 @@ TICK_MS = 10
 def _cpu_s() -> float:
     r = resource.getrusage(resource.RUSAGE_SELF)
     return r.ru_utime + r.ru_stime
+
+
+class EventTimes:
+    """Every top-level event the GUI thread handles, timed (``--stalls``): what ran
+    while the measure's 10 ms timer was late.  Timers are named (:meth:`name`), bridge
+    deliveries by the kind delivered (:meth:`wrap_bridge`), Python's garbage collector
+    by its generation (:meth:`watch_gc`)."""
+
+    def __init__(self):
+        self.events: list[tuple[float, float, str]] = []     # (start, end, label) monotonic
+        self.cpu: list[float] = []                            # the GUI thread's CPU in each
+        self.names: dict[int, str] = {}
+        self.depth = 0
+        self.kind: str | None = None           # the bridge kind being delivered
+        self.gc: list[tuple[float, float, str]] = []
+        self._gc_t0 = 0.0
+
+    def name(self, obj, label: str) -> None:
+        self.names[id(obj)] = label
+
+    def label(self, obj, ev) -> str:
+        n = self.names.get(id(obj))
+        if n is not None:
+            return n
+        t = ev.type()
+        tname = getattr(t, "name", str(t))
+        if self.kind is not None:
+            return f"bridge: {self.kind}"
+        return f"{tname} → {type(obj).__name__}"
+
+    def wrap_bridge(self, bridge) -> None:
+        for kind, lst in bridge._handlers.items():
+            lst[:] = [(tag, self._timed(kind, fn)) for tag, fn in lst]
+
+    def _timed(self, kind, fn):
+        def call(payload):
+            self.kind = kind
+            try:
+                fn(payload)
+            finally:
+                self.kind = kind          # the event's label: the last kind it delivered
+        return call
+
+    def watch_gc(self) -> None:
+        import gc
+        gc.callbacks.append(self._gc_cb)
+
+    def unwatch_gc(self) -> None:
+        import gc
+        if self._gc_cb in gc.callbacks:
+            gc.callbacks.remove(self._gc_cb)
+
+    def _gc_cb(self, phase, info) -> None:
+        now = time.monotonic()
+        if phase == "start":
+            self._gc_t0 = now
+        else:
+            self.gc.append((self._gc_t0, now, f"gc generation {info.get('generation')}"))
+
+    def report(self, ticks, tick_s: float, stall_s: float) -> str:
+        """Per stall (a tick later than ``stall_s``), the longest event in it, else
+        "nothing ran" (the thread was not scheduled or another thread held the GIL)."""
+        if len(ticks) < 2:
+            return "stalls: no ticks"
+        ev = np.array([(a, b) for a, b, _ in self.events]) if self.events else np.zeros((0, 2))
+        labels = [lab for _, _, lab in self.events]
+        by: dict[str, list[float]] = {}
+        gaps = np.diff(ticks) - tick_s
+        busy_total = 0.0
+        for k in np.flatnonzero(gaps > stall_s):
+            a, b = ticks[k], ticks[k + 1]
+            inside = np.flatnonzero((ev[:, 1] > a) & (ev[:, 0] < b)) if len(ev) else []
+            best, best_d, busy = "nothing ran (thread not scheduled, or GIL elsewhere)", 0.0, 0.0
+            for i in inside:
+                d = min(ev[i, 1], b) - max(ev[i, 0], a)
+                busy += d
+                if d > best_d:
+                    best, best_d = labels[i], d
+            for g0, g1, lab in self.gc:
+                d = min(g1, b) - max(g0, a)
+                if d > best_d:
+                    best, best_d = lab, d
+            if best_d < 0.5 * (b - a) and busy < 0.5 * (b - a):
+                best = f"mostly waiting ({best} the longest)" if best_d > 0 else best
+            busy_total += busy
+            by.setdefault(best, []).append((b - a) * 1e3)
+        lines = ["stalls by what ran in them (count, longest ms):"]
+        for lab, v in sorted(by.items(), key=lambda kv: -len(kv[1])):
+            lines.append(f"  {len(v):4d}  {max(v):6.0f}  {lab}")
+        dur: dict[str, list[float]] = {}
+        cpu: dict[str, float] = {}
+        for (a, b, lab), c in zip(self.events, self.cpu):
+            dur.setdefault(lab, []).append((b - a) * 1e3)
+            cpu[lab] = cpu.get(lab, 0.0) + c * 1e3
+        lines.append("events over 2 ms by total time (count, total ms, of it CPU ms, longest ms):")
+        for lab, v in sorted(dur.items(), key=lambda kv: -sum(kv[1]))[:12]:
+            lines.append(f"  {len(v):6d}  {sum(v):8.0f}  {cpu[lab]:8.0f}  {max(v):6.1f}  {lab}")
+        gcd = [(b - a) * 1e3 for a, b, _ in self.gc]
+        if gcd:
+            lines.append(f"garbage collector: {len(gcd)} runs, {sum(gcd):.0f} ms in all, "
+                         f"longest {max(gcd):.1f} ms")
+        return "\n".join(lines)
+
+
+def _timed_app(times: EventTimes):
+    from PySide6.QtWidgets import QApplication
+
+    class TimedApplication(QApplication):
+        def notify(self, obj, ev):                  # noqa: N802 - Qt's name
+            if times.depth:
+                return super().notify(obj, ev)
+            times.depth += 1
+            times.kind = None
+            t0, c0 = time.monotonic(), time.thread_time()
+            try:
+                return super().notify(obj, ev)
+            finally:
+                t1 = time.monotonic()
+                times.depth -= 1
+                if t1 - t0 > 0.002:
+                    times.events.append((t0, t1, times.label(obj, ev)))
+                    times.cpu.append(time.thread_time() - c0)
+
+    return TimedApplication([])
 
 
 def main(argv=None) -> int:
@@ -50,23 +176,32 @@ def main(argv=None) -> int:
     ap.add_argument("--profile", default=None, help="write cProfile stats of every thread")
     ap.add_argument("--record", default=None, help="record a session meanwhile")
     ap.add_argument("--top", type=int, default=20, help="profile entries printed")
+    ap.add_argument("--stalls", action="store_true",
+                    help="say what ran during each GUI-thread stall (every event timed)")
     args = ap.parse_args(argv)
     os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
-    import numpy as np
     from PySide6.QtCore import QEvent, QEventLoop, QObject, QTimer
     from PySide6.QtWidgets import QApplication
 
     from app import profiling
-    from app.main import MainWindow
-    app = QApplication.instance() or QApplication([])
+    from app.main import MainWindow, settle_gc
+    watch_events = None
+    if args.stalls and QApplication.instance() is None:
+        watch_events = EventTimes()
+        _app = _timed_app(watch_events)          # kept alive: the application
+    else:
+        _app = QApplication.instance() or QApplication([])
     load0 = os.getloadavg()
     if args.profile:
         profiling.start()
 
     def spin(s: float) -> None:
-        end = time.time() + s
-        while time.time() < end:
-            app.processEvents(QEventLoop.AllEvents, 50)
+        """Run the event loop for ``s`` seconds as ``app.exec()`` does: waiting for
+        events (a loop of ``processEvents`` calls would never wait: it burnt a core of
+        the GUI process and held its GIL, against the reader thread and the worker)."""
+        loop = QEventLoop()
+        QTimer.singleShot(max(int(s * 1000), 1), loop.quit)
+        loop.exec()
 
     t0 = time.time()
     kw = {"worker": False} if args.inprocess else {
@@ -75,6 +210,7 @@ def main(argv=None) -> int:
     w = MainWindow(args.rig, **kw)
     w.show()
     spin(0.2)
+    settle_gc()                                # as app.main.main does
     print(f"window open (twins started): {time.time() - t0:.2f} s"
           f"   [{'in-process' if args.inprocess else 'worker process'}]")
 
@@ -149,6 +285,12 @@ def main(argv=None) -> int:
     cpu0 = _cpu_s()
     tcpu0 = twin_cpu()
     wcpu0 = w.acq.worker_cpu_s() if hasattr(w.acq, "worker_cpu_s") else None
+    if watch_events is not None:
+        watch_events.name(w.display_timer, "display timer (refresh)")
+        watch_events.name(w.stats_timer, "stats timer (counters)")
+        watch_events.name(tick, "measure's tick")
+        watch_events.wrap_bridge(w.bridge)
+        watch_events.watch_gc()
     if args.profile:
         profiling.reset()                      # the GUI's profile: from Start on
     t0 = time.time()
@@ -187,6 +329,9 @@ def main(argv=None) -> int:
     stalls = int(np.sum(gaps > STALL_MS))
     print(f"display: {fps:.1f} paints/s of the position plot; GUI-thread stalls > "
           f"{STALL_MS:.0f} ms: {stalls} (longest {float(gaps.max()):.0f} ms)")
+    if watch_events is not None:
+        watch_events.unwatch_gc()
+        print(watch_events.report(np.array(ticks), TICK_MS / 1e3, STALL_MS / 1e3))
     print(f"pipeline batches skipped: {skipped_b} ({skipped_i} items)")
     print(f"CPU: GUI process {cpu:.1f} s ({100 * cpu / run_s:.0f} % of one core)"
           + ("" if wcpu is None else

@@ -122,6 +122,33 @@ class Follow:
         return self.set(float(lo - pad), float(hi + pad))
 
 
+class LiveCurve(pg.PlotCurveItem):
+    """A curve whose data bounds come with its data (:meth:`set_live`): pyqtgraph
+    recomputed them (NaN-aware min and max of both axes, under a warnings guard) after
+    every ``setData`` when Qt asked for the bounding rectangle."""
+
+    _live_bounds: tuple | None = None
+
+    def set_live(self, x, y, bounds, **kw) -> None:
+        self._live_bounds = bounds
+        self.setData(x, y, **kw)
+
+    def dataBounds(self, ax, frac=1.0, orthoRange=None):      # noqa: N802 - pyqtgraph's
+        b = self._live_bounds
+        if b is not None and frac >= 1.0 and orthoRange is None:
+            return b[ax]
+        return super().dataBounds(ax, frac, orthoRange)
+
+
+def live_curve(plot: pg.PlotItem, pen, name: str | None = None) -> LiveCurve:
+    """A bare curve on ``plot`` (not the ``PlotDataItem`` that ``plot.plot`` makes:
+    its data set layer cost more per ``setData`` than the curve itself, for transforms
+    a live plot does not use)."""
+    c = LiveCurve(pen=pen, name=name, connect="finite")
+    plot.addItem(c)
+    return c
+
+
 class LiveCurves:
     """The curves of live plots sharing one time axis (x-linked view boxes).
 
@@ -159,17 +186,27 @@ class LiveCurves:
             x, y = x[i0:i1], y[i0:i1]
             x, y = minmax_decimate(x, y, ncols, x0, x1)
         fin = np.isfinite(y)
-        if fin.all():
-            curve.setData(x, y, connect="all", skipFiniteCheck=True)
-        else:
-            curve.setData(x, y, connect="finite")
-        if fin.any():
-            self._extent[id(curve)] = (id(vb), float(np.min(y[fin])), float(np.max(y[fin])))
+        everywhere = bool(fin.all())
+        if len(y) and (everywhere or fin.any()):
+            yf = y if everywhere else y[fin]
+            lo, hi = float(np.min(yf)), float(np.max(yf))
+            self._extent[id(curve)] = (id(vb), lo, hi)
+            xb = (float(np.nanmin(x)), float(np.nanmax(x)))
+            bounds = (xb, (lo, hi))
         else:
             self._extent.pop(id(curve), None)
+            bounds = ((None, None), (None, None))
+        kw = {"connect": "all", "skipFiniteCheck": True} if everywhere else {"connect": "finite"}
+        if isinstance(curve, LiveCurve):
+            curve.set_live(x, y, bounds, **kw)
+        else:
+            curve.setData(x, y, **kw)
 
     def clear(self, curve) -> None:
-        curve.setData([], [])
+        if isinstance(curve, LiveCurve):
+            curve.set_live([], [], None)
+        else:
+            curve.setData([], [])
         self._extent.pop(id(curve), None)
 
     def follow(self, t_lo: float, t_hi: float) -> bool:

@@ -36,7 +36,7 @@ from PySide6.QtWidgets import (
 from app.dashboard import ATT_AXES, COLORS, GAP_S, _plot
 from app.devicepanels import CameraPanel, DevicePanel
 from app.livedata import break_gaps
-from app.plotstyle import LiveCurves
+from app.plotstyle import LiveCurves, live_curve
 from app.qtbridge import Bridge
 from app.systema import AttitudeErrors
 
@@ -77,7 +77,7 @@ class SystemADashboard(QWidget):
         self.att_plot, self.att_curves = _plot("Attitude (measured, solid; turntable, dashed)",
                                                "angle (°)", ATT_AXES)
         p = self.att_plot.getPlotItem()
-        self.ref_curves = [p.plot(pen=pg.mkPen(c, width=1, style=Qt.DashLine), connect="finite")
+        self.ref_curves = [live_curve(p, pg.mkPen(c, width=1, style=Qt.DashLine))
                            for c in COLORS]
         self.err_plot, self.err_curves = _plot("Error against the turntable", "error (′)",
                                                ATT_AXES)
