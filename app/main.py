@@ -173,6 +173,15 @@ class MainWindow(QMainWindow):
         if autostart:
             self.start()
 
+    @property
+    def dashboard_samples(self) -> int:
+        """Samples the dashboards drew since Start: System B's and, on a System A rig, the
+        System A dashboard's (on that rig System B's stays at 0)."""
+        n = self.dashboard.samples
+        if self.system_a is not None:
+            n += self.system_a.samples
+        return n
+
     def _system_a_panel(self, d):
         """The panel of a System A device (wall camera, turntable), else None."""
         spec = next((s for s in self.acq.cfg.devices if s.name == d.name), None)
@@ -384,7 +393,7 @@ class MainWindow(QMainWindow):
             return
         self.status.setText(f"{run}   frames delivered {frames}   lost {lost + ring}   "
                             f"not processed {self.pipeline_dropped}   "
-                            f"dashboard samples {self.dashboard.samples}   events {self.n_events}")
+                            f"dashboard samples {self.dashboard_samples}   events {self.n_events}")
         self.status.setToolTip(
             "Since the last Start.\n"
             f"frames delivered: frames the devices gave the host ({frames})\n"
@@ -397,7 +406,9 @@ class MainWindow(QMainWindow):
         self.n_events += 1
         if ev.kind == "state" and ev.device in self.panels:
             new = ev.data.get("new") if hasattr(ev, "data") else None
-            if new:
+            # a panel with device control shows the engine's link state (counters, 2 Hz):
+            # one source, so a queued event cannot overwrite a newer report
+            if new and getattr(self.panels[ev.device], "control", None) is None:
                 self.panels[ev.device].set_state(new)
         if self.faults.quiet(ev):          # a retry of a device whose alarm is shown
             return
@@ -408,8 +419,8 @@ class MainWindow(QMainWindow):
         line = f"{ts}  {device:<6} {kind:<8} {message}"
         if kind == "ALARM":                # red, as the status bar's fault
             import html
-            self.events.appendHtml(f'<span style="color:#c62828; font-weight:bold">'
-                                   f'{html.escape(line)}</span>')
+            self.events.appendHtml(f'<span style="color:#c62828; font-weight:bold; '
+                                   f'white-space:pre">{html.escape(line)}</span>')
         else:
             self.events.appendPlainText(line)
 
