@@ -206,9 +206,9 @@ class MainWindow(QMainWindow):
                 self.controls[d.name] = attach(self.panels[d.name], d, self.acq, s.type, s.sim)
         self.faults = FaultMonitor({n: s.type for n, s in specs.items()})
 
-    def _show_faults(self, st: dict) -> bool:
-        """Alarms into Events, the first fault in red in the status bar; True when a
-        fault is shown."""
+    def _show_faults(self, st: dict, counts: str = "") -> bool:
+        """Alarms into Events, the first fault in red in the status bar (in place of
+        "acquiring", the counters after it); True when a fault is shown."""
         for dev, kind, text in self.faults.update(st, self.acq.running):
             self._log_line(time.time(), dev, kind, text)
         msg = self.faults.status_text()
@@ -219,7 +219,7 @@ class MainWindow(QMainWindow):
             self.status.setStyleSheet("")
             return False
         run = "acquiring" if self.acq.running else "stopped"
-        self.status.setText(msg)
+        self.status.setText(msg + (f"   |   {counts}" if counts else ""))
         self.status.setStyleSheet("color: #c62828; font-weight: bold")
         self.status.setToolTip(f"{run}; faults:\n" + "\n".join(self.faults.faults.values()))
         return True
@@ -389,11 +389,12 @@ class MainWindow(QMainWindow):
         eng = st.get("engine", {})
         self.pipeline_dropped = sum(int(v) for k, v in eng.items()
                                     if k.startswith("subscriber.") and k.endswith(".dropped_items"))
-        if self._show_faults(st):
+        counts = (f"frames delivered {frames}   lost {lost + ring}   "
+                  f"not processed {self.pipeline_dropped}   "
+                  f"dashboard samples {self.dashboard_samples}   events {self.n_events}")
+        if self._show_faults(st, counts):
             return
-        self.status.setText(f"{run}   frames delivered {frames}   lost {lost + ring}   "
-                            f"not processed {self.pipeline_dropped}   "
-                            f"dashboard samples {self.dashboard_samples}   events {self.n_events}")
+        self.status.setText(f"{run}   {counts}")
         self.status.setToolTip(
             "Since the last Start.\n"
             f"frames delivered: frames the devices gave the host ({frames})\n"

@@ -61,7 +61,7 @@ def test_killed_simulator_is_a_fault_then_restart_and_stop_start_recover_it(qtbo
         st = w.status.text()
         assert f"simulator process (pid {pid}) killed by signal 9" in st
         assert "1L, 1R, 2L, 2R, tilt gone" in st and "Restart" in st
-        assert "acquiring" not in st and "#c62828" in w.status.styleSheet()
+        assert "acquiring" not in st and "frames delivered" in st and "#c62828" in w.status.styleSheet()
         assert "#c62828" in w.panels["1L"].state_label.styleSheet(), (
             w.acq.stats().get("1L"), w.events.toPlainText()[-3000:])
         assert _shown(w, "area") == "connected"         # the camera lives in the worker
