@@ -7,7 +7,8 @@ frame and drop counts.
 
 Threads: the engine's threads and the pipelines never touch a widget; everything
 they produce reaches the GUI thread through the one :class:`app.qtbridge.Bridge`.
-One display timer (25 Hz) redraws the visible plots; a slower timer (2 Hz) polls
+One display timer (40 Hz: a sample waits 12 ms for it on average, issue 13's latency
+budget) redraws the visible plots that changed; a slower timer (2 Hz) polls
 the engine's counters.  Closing the window closes the bridge first (nothing more is
 delivered), then stops the engine (its pipelines drop their backlog) and the
 simulated twins.
@@ -45,7 +46,9 @@ from app.dashboard import Dashboard
 from app.devicepanels import CameraPanel, LinePanel, TiltPanel
 from app.qtbridge import Bridge
 
-DISPLAY_HZ = 25
+#: display refreshes per second: waiting for the next one is part of the latency (half
+#: the period on average); a frame costs the GUI ≈ 8 ms of CPU (app/plotstyle.py)
+DISPLAY_HZ = 40
 STATS_HZ = 2
 #: frames lost before the host had them (the drivers' counters) ...
 DEVICE_LOSSES = ("missing", "crc_error", "truncated", "bad_header", "timeouts")

@@ -319,9 +319,10 @@ def main(argv=None) -> int:
     med, p90, p99 = (float(np.percentile(a, q)) for q in (50, 90, 99))
     print(f"latency device time -> painted: median {med:.0f} ms, p90 {p90:.0f} ms, "
           f"p99 {p99:.0f} ms, max {float(np.max(a)):.0f} ms ({len(a)} samples)")
-    parts = [f"{k} {np.median(np.concatenate(v)) * 1e3:.0f}" for k, v in stage.items() if v]
-    print("latency by stage (median ms from device time): " + ", ".join(parts)
-          + f", painted {med:.0f}")
+    parts = [f"{k} {np.median(np.concatenate(v)) * 1e3:.0f} / "
+             f"{np.percentile(np.concatenate(v), 99) * 1e3:.0f}" for k, v in stage.items() if v]
+    print("latency by stage (median / p99 ms from device time): " + ", ".join(parts)
+          + f", painted {med:.0f} / {p99:.0f}")
     pt = np.array(paints)
     pt = pt[pt >= t0 + 1.0]                     # after the first second
     fps = (len(pt) - 1) / (pt[-1] - pt[0]) if len(pt) > 1 else 0.0
