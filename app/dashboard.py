@@ -26,6 +26,7 @@ from PySide6.QtWidgets import (
     QHeaderView,
     QLabel,
     QPushButton,
+    QSizePolicy,
     QTableWidget,
     QTableWidgetItem,
     QVBoxLayout,
@@ -53,6 +54,11 @@ GAP_S = 1.0
 #: the range and latency read-outs change this often (s), the statistics table this often
 NUMBERS_S = 0.25
 TABLE_S = 0.5
+
+
+HEALTH_TIP = ("per segment: epochs solved of those where it should see the target (last 200); "
+              "FAULT under the minimum.\nA device fault (status bar, device panels) comes "
+              "first: a board that delivers nothing makes the far segment fail too.")
 
 
 def _label(label: QLabel, text: str, style: str | None = None) -> None:
@@ -145,10 +151,12 @@ class Dashboard(QWidget):
         top.addStretch(1)
         # a segment that should see the target and solves too little of it (issue 11):
         # the fault and its likely cause, not just a thinning curve
+        # one line that never grows the header (at 1024×640 a wrapped fault text became a
+        # tall column squeezing the plots): clipped at the right, the whole text in the tooltip
         self.health_label = QLabel("")
-        self.health_label.setWordWrap(True)
-        self.health_label.setToolTip("per segment: epochs solved of those where it should see "
-                                     "the target (last 200); FAULT under the minimum")
+        self.health_label.setWordWrap(False)
+        self.health_label.setSizePolicy(QSizePolicy.Ignored, QSizePolicy.Preferred)
+        self.health_label.setToolTip(HEALTH_TIP)
         top.addWidget(self.health_label, 2)
         # the statistics' controls sit with the statistics, under the plots
         stats_bar = QHBoxLayout()
@@ -308,16 +316,22 @@ class Dashboard(QWidget):
         faults = [h for h in self.health.values() if h.get("fault")]
         if faults:
             text = "; ".join(
-                f"{h['segment'].upper()} segment FAULT: solved {h['solved']} of "
-                f"{h['expected']} ({100 * h['solved'] / max(h['expected'], 1):.0f} %)"
+                f"{h['segment'].upper()} segment FAULT: "
+                f"{100 * h['solved'] / max(h['expected'], 1):.0f} % solved "
+                f"({h['solved']} of {h['expected']})"
                 + (f" — likely {h['cause']}" if h.get("cause") else "") for h in faults)
             _label(self.health_label, text, "color: #b00020; font-weight: bold")
+            tip = text.replace("; ", "\n") + "\n\n" + HEALTH_TIP
         elif self.health:
             _label(self.health_label, "  ".join(
                 f"{k}: {100 * h['solved'] / max(h['expected'], 1):.0f} % solved"
                 for k, h in sorted(self.health.items()) if h.get("expected")), "color: #444")
+            tip = HEALTH_TIP
         else:
             _label(self.health_label, "")
+            tip = HEALTH_TIP
+        if self.health_label.toolTip() != tip:
+            self.health_label.setToolTip(tip)
 
     def reset_stats(self) -> None:
         self.pos_stats.reset()

@@ -159,7 +159,7 @@ def test_a_segment_in_fault_is_shown_with_its_cause_and_cleared_at_start(dash, q
     assert "far: 99 % solved" in d.health_label.text() and "FAULT" not in d.health_label.text()
     d.add_health(bad)
     text = d.health_label.text()
-    assert "NEAR segment FAULT: solved 12 of 200 (6 %)" in text
+    assert "NEAR segment FAULT: 6 % solved (12 of 200)" in text
     assert "swapped LED ids" in text and text.count("FAULT") == 1     # far is healthy
     d.add_health(dict(bad, solved=190, fault=False, cause=""))   # recovered
     assert "FAULT" not in d.health_label.text()
@@ -177,3 +177,24 @@ def test_health_posted_on_the_bridge_reaches_the_dashboard(qtbot):
            key="far", latest=True)
     qtbot.waitUntil(lambda: "FAR segment FAULT" in d.health_label.text(), timeout=2000)
     d.grab().save("/tmp/dash_health.png")
+
+
+def test_a_long_fault_text_keeps_the_header_one_line_at_1024(qtbot):
+    """At 1024×640 a wrapped fault text had become a tall column that squeezed the plots
+    (h14b's drive): the header keeps one line's height, the whole text is in the tooltip."""
+    b = Bridge()
+    d = Dashboard(b, simulated=True, capacity=50)
+    qtbot.addWidget(d)
+    d.resize(1024, 600)
+    d.show()
+    qtbot.waitExposed(d)
+    h0 = d.health_label.height()
+    cause = "LED strobe order (outer.json \"strobe\"), a wrong rig.json, or the outer ring " * 3
+    d.add_health({"segment": "far", "solved": 3, "expected": 150, "fraction": 0.02,
+                  "fault": True, "cause": cause})
+    qtbot.wait(50)
+    assert "FAR segment FAULT" in d.health_label.text()
+    assert d.health_label.height() <= max(h0, 2 * d.health_label.fontMetrics().height())
+    assert cause.strip() in d.health_label.toolTip().replace("\n", " ")
+    assert "device fault" in d.health_label.toolTip()
+    assert d.width() <= 1024
