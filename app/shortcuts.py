@@ -31,6 +31,21 @@ WINDOW = (("F5", "Start the acquisition"),
           ("Ctrl+Q", "Quit (stops the acquisition, closes the recording)"))
 
 
+def bind_page_keys(page, table, actions) -> list:
+    """Shortcuts of a page (the wizard's, the total-station page's) from its ``table`` of
+    (keys "A, B", action name, text) — the same table the Help list shows — each calling
+    ``actions[name]`` while the focus is inside ``page``.  Returns the QShortcuts."""
+    from PySide6.QtGui import QShortcut
+    out = []
+    for keys, name, _text in table:
+        for k in keys.split(", "):
+            sc = QShortcut(QKeySequence(k), page)
+            sc.setContext(Qt.WidgetWithChildrenShortcut)
+            sc.activated.connect(actions[name])
+            out.append(sc)
+    return out
+
+
 def rows() -> list[tuple[str, str, str]]:
     """Every shortcut: (where, keys, what it does)."""
     from app.surveypage import SHORTCUTS as SURVEY

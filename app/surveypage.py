@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 import pyqtgraph as pg
 from PySide6.QtCore import Qt, QThread, Signal
-from PySide6.QtGui import QBrush, QColor, QFont, QKeySequence, QShortcut
+from PySide6.QtGui import QBrush, QColor, QFont
 from PySide6.QtWidgets import (
     QComboBox,
     QFileDialog,
@@ -56,6 +56,7 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
+from app.shortcuts import bind_page_keys
 from app.surveycal_model import GOAL_DELTA_PERCENT, N_WORST, STEPS, Cancelled, SurveyCalModel
 
 RED, GREEN, GREY, AMBER = "#c62828", "#1a7f37", "#555", "#ffe0a0"
@@ -190,13 +191,7 @@ class SurveyPage(QWidget):
                    "save": self._save_rig_dialog,
                    "next": lambda: self.go(self.pages.currentIndex() + 1),
                    "back": lambda: self.go(self.pages.currentIndex() - 1)}
-        self.shortcuts = []
-        for keys, name, _text in SHORTCUTS:
-            for k in keys.split(", "):
-                sc = QShortcut(QKeySequence(k), self)
-                sc.setContext(Qt.WidgetWithChildrenShortcut)
-                sc.activated.connect(actions[name])
-                self.shortcuts.append(sc)
+        self.shortcuts = bind_page_keys(self, SHORTCUTS, actions)
         for _key, title in STEPS:
             self.step_list.addItem(title)
         self.step_list.setCurrentRow(0)

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 from PySide6.QtCore import Qt, Signal
-from PySide6.QtGui import QFont, QKeySequence, QShortcut, QUndoCommand, QUndoStack
+from PySide6.QtGui import QFont, QUndoCommand, QUndoStack
 from PySide6.QtWidgets import (
     QComboBox,
     QFileDialog,
@@ -53,6 +53,7 @@ from PySide6.QtWidgets import (
 )
 
 from app.qtbridge import Bridge
+from app.shortcuts import bind_page_keys
 from app.wallcal_model import CollinearPoint, WallCalModel, mark_test, parse_lines
 from app.wallcal_view import WallImageView
 from app.wallimage import simulated_wall_image
@@ -269,13 +270,7 @@ class WallCalibrationWizard(QWidget):
                    "zoom_out": lambda: self.imview.zoom(2.0),
                    "reset_view": self.imview.reset_view,
                    "open": self._open_project_dialog, "save": self._save_project_dialog}
-        self.shortcuts = []
-        for keys, name, _text in SHORTCUTS:
-            for k in keys.split(", "):
-                sc = QShortcut(QKeySequence(k), self)
-                sc.setContext(Qt.WidgetWithChildrenShortcut)
-                sc.activated.connect(actions[name])
-                self.shortcuts.append(sc)
+        self.shortcuts = bind_page_keys(self, SHORTCUTS, actions)
         for _key, title in STEPS:
             self.step_list.addItem(title)
         self.step_list.setCurrentRow(0)
