@@ -44,11 +44,16 @@ from app import desktop
 from app.acquisition import Acquisition
 from app.dashboard import Dashboard
 from app.devicepanels import CameraPanel, LinePanel, TiltPanel
+from app.pacing import FramePacer
 from app.qtbridge import Bridge
 
 #: display refreshes per second: waiting for the next one is part of the latency (half
 #: the period on average); a frame costs the GUI ≈ 8 ms of CPU (app/plotstyle.py)
 DISPLAY_HZ = 40
+#: without new data the window still redraws this often (s): read-outs, stopped state
+IDLE_FRAME_S = 0.25
+#: the bridge's kinds that ask for a frame (app.pacing.FramePacer)
+DISPLAY_KINDS = ("sample", "tilt", "health", "beams", "spots", "line", "peaks", "image")
 STATS_HZ = 2
 #: frames lost before the host had them (the drivers' counters) ...
 DEVICE_LOSSES = ("missing", "crc_error", "truncated", "bad_header", "timeouts")
@@ -165,10 +170,11 @@ class MainWindow(QMainWindow):
         self.rec_status = QLabel("")
         self.statusBar().addPermanentWidget(self.rec_status)
 
-        self.display_timer = QTimer(self)
-        self.display_timer.setInterval(int(1000 / DISPLAY_HZ))
-        self.display_timer.timeout.connect(self._refresh)
-        self.display_timer.start()
+        # a frame as soon as data arrive, at most DISPLAY_HZ a second (app.pacing)
+        self.pacer = FramePacer(self._refresh, DISPLAY_HZ, IDLE_FRAME_S, self)
+        self.display_timer = self.pacer.timer
+        for kind in DISPLAY_KINDS:
+            self.bridge.on(kind, self.pacer.request, self)
         self.stats_timer = QTimer(self)
         self.stats_timer.setInterval(int(1000 / STATS_HZ))
         self.stats_timer.timeout.connect(self._poll_stats)
@@ -434,7 +440,7 @@ class MainWindow(QMainWindow):
         if self._closed:
             return self.close_stop_s or 0.0
         self._closed = True
-        self.display_timer.stop()
+        self.pacer.stop()
         self.stats_timer.stop()
         self.bridge.close()             # nothing more reaches a widget
         self.close_stop_s = self.acq.close()

@@ -28,8 +28,20 @@ def plot_widget(title: str, left: str, bottom: str = "time since start (s)"
     p.setLabel("bottom", bottom)
     for side in ("left", "bottom"):
         p.getAxis(side).enableAutoSIPrefix(False)
+    steady_axes(p)
     p.showGrid(x=True, y=True, alpha=0.25)
     return w, p
+
+
+def steady_axes(p: pg.PlotItem) -> None:
+    """The value axes of ``p`` widen for a longer tick label and never narrow again.
+
+    pyqtgraph narrows an axis by default when its labels get 10 px shorter: on a live
+    plot whose range follows the data ("0.5" ↔ "0.25") the width changed back and forth,
+    and every change re-laid the plot out and painted it a second time in the same
+    frame — the longest GUI-thread stalls of issue 13 (a frame's paints twice over)."""
+    for side in ("left", "right"):
+        p.getAxis(side).setStyle(autoReduceTextSpace=False)
 
 
 # ---------------------------------------------------------------------- live curves
@@ -213,7 +225,8 @@ class LiveCurves:
         """Set the time range from the data's ``[t_lo, t_hi]``; True when the visible
         time range or the width changed since the curves were drawn (draw them all)."""
         if np.isfinite(t_lo) and np.isfinite(t_hi):
-            self.x.follow_x(t_lo, t_hi)
+            if self.x.follow_x(t_lo, t_hi):
+                self.apply()
         now = self.view_x()
         changed = now != self.drawn_x
         self.drawn_x = now
@@ -224,8 +237,28 @@ class LiveCurves:
         per: dict[int, list] = {}
         for vbid, lo, hi in self._extent.values():
             per.setdefault(vbid, []).append((lo, hi))
+        moved = False
         for vbid, f in self.y.items():
             if vbid in per:
                 lo = min(a for a, _ in per[vbid])
                 hi = max(b for _, b in per[vbid])
-                f.follow_y(lo, hi)
+                moved |= f.follow_y(lo, hi)
+        if moved:
+            self.apply()
+
+    def apply(self) -> None:
+        """Give every view box its new range's transform now, before the paint.
+
+        pyqtgraph defers it to the paint (``ViewBox.prepareForPaint``): the transform
+        then changes while the scene is painted, which asks for a second paint — every
+        plot painted twice in the frame its range moved (10 paints instead of 5 on the
+        dashboard's time steps)."""
+        for vb in self._views():
+            vb.updateMatrix()
+
+    def _views(self):
+        seen = {id(v): v for v in self.x.views}
+        for f in self.y.values():
+            for v in f.views:
+                seen.setdefault(id(v), v)
+        return seen.values()

@@ -60,7 +60,11 @@ import numpy as np
 
 #: set (to the JSON of the worker's arguments) in a bundle's worker process
 WORKER_ENV = "POSEMETER_ACQUISITION_WORKER"
-SEND_S = 0.010          # worker → GUI batch period
+SEND_S = 0.010          # worker → GUI batch period (at the latest)
+SEND_GAP_S = 0.002      # ... and at the soonest after the last batch
+#: what the sender sends as soon as it is posted (the dashboards' samples), not at the
+#: next period: the period's wait was ≈ 5 ms of the live path's median latency
+URGENT_KINDS = frozenset({"sample", "beams"})
 DISPLAY_HZ = 30         # display frames (line, image) per device at most
 STATS_S = 0.5           # counters
 READY_TIMEOUT_S = 120.0
@@ -83,6 +87,7 @@ class _Outbox:
         self.keep: list = []
         self.latest: dict = {}
         self.stats: Counter[str] = Counter()
+        self.urgent = threading.Event()      # something to send now (URGENT_KINDS)
 
     def post(self, kind: str, payload: Any, key: Any = None, latest: bool = False) -> None:
         with self.lock:
@@ -92,6 +97,8 @@ class _Outbox:
                 self.latest[(kind, key)] = payload
             else:
                 self.keep.append((kind, payload))
+        if not latest and kind in URGENT_KINDS:
+            self.urgent.set()
 
 
 class _Worker:
@@ -131,9 +138,18 @@ class _Worker:
 
     def _sender(self) -> None:
         from devices.base import Frame
-        next_display = next_stats = 0.0
-        while not self.stop_sending.wait(SEND_S):
-            now = time.monotonic()
+        next_display = next_stats = last_send = 0.0
+        while True:
+            # at the latest every SEND_S; a dashboard sample at once (SEND_GAP_S after
+            # the last batch at the soonest: what is posted together goes together)
+            self.out.urgent.wait(SEND_S)
+            if self.stop_sending.is_set():
+                break
+            gap = last_send + SEND_GAP_S - time.monotonic()
+            if gap > 0:
+                time.sleep(gap)
+            self.out.urgent.clear()
+            now = last_send = time.monotonic()
             with self.out.lock:
                 items, self.out.keep = self.out.keep, []
                 frames = []
@@ -222,6 +238,7 @@ class _Worker:
         finally:
             t = self.acq.close()
             self.stop_sending.set()
+            self.out.urgent.set()
             sender.join(1.0)
             for r in self.rings.values():
                 r.close()

@@ -198,3 +198,83 @@ def test_a_long_fault_text_keeps_the_header_one_line_at_1024(qtbot):
     assert cause.strip() in d.health_label.toolTip().replace("\n", " ")
     assert "device fault" in d.health_label.toolTip()
     assert d.width() <= 1024
+
+
+def _paints_per_plot(d, qtbot, frames):
+    """Paint events of each of the five plots' viewports while ``frames()`` runs."""
+    from PySide6.QtCore import QEvent, QObject
+
+    plots = (d.w_pos, d.w_perr, d.w_perr_z, d.w_att, d.w_aerr)
+    count = {id(w.viewport()): 0 for w in plots}
+
+    class Watch(QObject):
+        def eventFilter(self, obj, ev):        # noqa: N802 - Qt's name
+            if ev.type() == QEvent.Paint and id(obj) in count:
+                count[id(obj)] += 1
+            return False
+
+    watch = Watch()
+    for w in plots:
+        w.viewport().installEventFilter(watch)
+    frames()
+    for w in plots:
+        w.viewport().removeEventFilter(watch)
+    return list(count.values())
+
+
+def test_a_frame_whose_time_range_moves_paints_every_plot_once(dash, qtbot):
+    """pyqtgraph applies a new range while painting, which asks for a second paint: the
+    frames where the time axis stepped painted all five plots twice (issue 13's longest
+    GUI stalls).  The new transforms are applied before the paint (LiveCurves.apply)."""
+    from PySide6.QtWidgets import QApplication
+
+    d = dash
+    d.resize(1280, 760)
+    qtbot.waitExposed(d)
+    n = 0
+
+    def frame():
+        nonlocal n
+        t = T0 + (n + np.arange(4)) * 0.05
+        n += 4
+        d.add_sample(_near(t))
+        d.refresh()
+        QApplication.processEvents()
+
+    for _ in range(5):
+        frame()
+    moved = []
+    for _ in range(30):
+        x_before = d.live.drawn_x
+        paints = _paints_per_plot(d, qtbot, frame)
+        if d.live.drawn_x != x_before:
+            moved.append(paints)
+    assert moved, "the time axis never stepped"
+    for paints in moved:
+        assert paints == [1] * 5, paints
+
+
+def test_value_axes_widen_and_never_narrow(dash, qtbot):
+    """A value axis narrowing when its labels got shorter re-laid the plot out and
+    painted it again in the same frame; it keeps its widest width (plotstyle.steady_axes)."""
+    from PySide6.QtWidgets import QApplication
+
+    d = dash
+    ax = d.w_perr.getPlotItem().getAxis("left")
+    widths = []
+    # long labels, then short ones alone in the ring (50 rows): the range shrinks
+    for k, amp in enumerate((0.5, 12345.678, 0.5, 0.5, 0.5)):
+        t = T0 + k + np.arange(20) * 0.01
+        s = _far(t)
+        s["pos_err"] = np.column_stack([amp * np.sin(np.arange(20)), np.zeros(20),
+                                        np.zeros(20)])
+        d.add_sample(s)
+        d.refresh()
+        for _ in range(3):                    # paint (text measured), lay out, paint
+            d.grab()
+            QApplication.processEvents()
+        widths.append(ax.width())
+    assert widths[1] > widths[0]              # widened for "12345.678"
+    (_, _), (y0, y1) = d.w_perr.getPlotItem().vb.viewRange()
+    assert y1 - y0 < 10                       # the short labels are back on screen
+    assert widths[2:] == [widths[1]] * 3
