@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 import pyqtgraph as pg
-from PySide6.QtCore import Qt
+from PySide6.QtCore import Qt, QTimer
 from PySide6.QtGui import QFont, QFontMetrics
 from PySide6.QtWidgets import (
     QComboBox,
@@ -123,6 +123,10 @@ class Dashboard(QWidget):
         self._n_refresh = 0
         self._numbers_at = self._table_at = -np.inf   # last update of the labels' numbers
         self._stale: set[str] = set()        # rings with rows the curves do not show yet
+        self._pending: list = []             # plots a sliced frame has still to draw
+        self._piece_timer = QTimer(self)      # ... the next one at the next turn
+        self._piece_timer.setSingleShot(True)
+        self._piece_timer.timeout.connect(self._next_piece)
         self._build()
         bridge.on("sample", self.add_sample, self)
         bridge.on("tilt", self.add_tilt, self)
@@ -371,7 +375,14 @@ class Dashboard(QWidget):
             return recent[0]
         return "none"
 
-    def refresh(self) -> None:
+    def refresh(self, sliced: bool = False) -> None:
+        """The display frame: read-outs, then the plots with what changed.
+
+        ``sliced`` (the window's frames): one plot per turn of the event loop — the
+        position plot at once, the others from zero-timers — so that input and timers
+        are handled between the plots' paints: drawn together, the five paints of a
+        frame whose time axis stepped blocked the GUI thread for 50–80 ms on a loaded
+        2-core machine (issue 13).  Without, everything is drawn before returning."""
         seg = self.active_segment()
         text = {"far": ("FAR — line CCDs, outer ring", "#1f5fa8"),
                 "near": ("NEAR — area camera, inner ring", "#1a7f37"),
@@ -394,16 +405,17 @@ class Dashboard(QWidget):
                 _label(self.lag_label, f"latency {lag:.2f} s" if 0 <= lag < 3600 else "",
                        "color: #c62828" if lag > 1.0 else "color: #444")
         if self._stale or self._n_refresh == 0 or self.live.drawn_x != self.live.view_x():
-            self._draw()
+            self._draw(sliced)
         self._n_refresh += 1
         if time.monotonic() - self._table_at >= TABLE_S:
             self._table_at = time.monotonic()
             self._update_table()
 
-    def _draw(self) -> None:
+    def _draw(self, sliced: bool = False) -> None:
         """Hand the curves what changed since the last frame, thinned to the plots'
         width; the time range follows the data in steps, each value range its curves.
         Nothing while the dashboard is not on screen (drawn when it is shown)."""
+        self.finish_frame()                     # what a sliced frame still owes, first
         if not self.isVisible():
             return
         stale, self._stale = self._stale, set()
@@ -416,38 +428,78 @@ class Dashboard(QWidget):
         meas = [r for r in (p, a) if len(r)] or [r for r in (tl,) if len(r)]
         lo = min((r[0, 0] for r in meas), default=np.nan)
         hi = max((r[-1, 0] for r in meas), default=np.nan)
-        if self.live.follow(lo, hi):            # a new time range: every curve again
+        if self.live.follow(lo, hi, alone=True):    # a new time range: every curve again
             stale = {"pos", "att", "tilt"}
-        live = self.live
-        vb = self.w_pos.getPlotItem().vb
-        if "pos" in stale:
-            for j, c in enumerate(self.c_pos):
-                live.draw(c, vb if j < 2 else self.vb_z, p[:, 0], p[:, 1 + j])
-            if self.simulated:                  # no position reference on a real rig
-                for j, c in enumerate(self.c_perr):
-                    w = self.w_perr if j < 2 else self.w_perr_z
-                    live.draw(c, w.getPlotItem().vb, p[:, 0], p[:, 4 + j])
+        vz = self.vb_z
+        vb = {k: getattr(self, k).getPlotItem().vb
+              for k in ("w_pos", "w_perr", "w_perr_z", "w_att", "w_aerr")}
+        # one piece per plot: (its view boxes, what draws its curves); every plot gets
+        # its piece (at least its time range) however little of it changed
+        pieces = [
+            ([vb["w_pos"], vz], lambda: self._draw_pos(p) if "pos" in stale else None),
+            ([vb["w_perr"], vb["w_perr_z"]],
+             lambda: self._draw_perr(p) if "pos" in stale else None),
+            ([vb["w_att"]], lambda: self._draw_att(a, tl, stale)),
+            ([vb["w_aerr"]], lambda: self._draw_aerr(a) if "att" in stale else None),
+        ]
+        self._pending = list(pieces)
+        if sliced:
+            self._next_piece()
+        else:
+            self.finish_frame()
+
+    def finish_frame(self) -> None:
+        """Draw at once the plots a sliced frame has not drawn yet."""
+        while self._pending:
+            self._run_piece(self._pending.pop(0))
+
+    def _next_piece(self) -> None:
+        if self._pending:
+            self._run_piece(self._pending.pop(0))
+        if self._pending:
+            self._piece_timer.start(0)
+
+    def _run_piece(self, piece) -> None:
+        views, draw = piece
+        self.live.place(views)                  # this plot's time range, now
+        draw()
+        self.live.fit_y(views)
+
+    def _draw_pos(self, p) -> None:
+        live, vb = self.live, self.w_pos.getPlotItem().vb
+        for j, c in enumerate(self.c_pos):
+            live.draw(c, vb if j < 2 else self.vb_z, p[:, 0], p[:, 1 + j])
+
+    def _draw_perr(self, p) -> None:
+        if not self.simulated:                  # no position reference on a real rig
+            return
+        for j, c in enumerate(self.c_perr):
+            w = self.w_perr if j < 2 else self.w_perr_z
+            self.live.draw(c, w.getPlotItem().vb, p[:, 0], p[:, 4 + j])
+
+    def _draw_att(self, a, tl, stale) -> None:
+        deg = 180.0 / np.pi
+        vb_att = self.w_att.getPlotItem().vb
         if "att" in stale:
-            title = ("Attitude error (measured − reference)" if len(a) else
-                     "Attitude error — none yet (the near segment measures it, below 5 m)")
-            if title != self._aerr_title:
-                self._aerr_title = title
-                set_title(self.w_aerr, title, self.w_aerr.key_entries)
-            deg = 180.0 / np.pi
-            vb_att, vb_aerr = self.w_att.getPlotItem().vb, self.w_aerr.getPlotItem().vb
             for j, c in enumerate(self.c_att):
-                live.draw(c, vb_att, a[:, 0], a[:, 1 + j] * deg)
-            off = 4 if self.reference == "tilt" else 7
-            for j, c in enumerate(self.c_aerr):
-                if self.reference == "tilt" and j == 1:       # the tilt sensor has no yaw
-                    live.clear(c)
-                    continue
-                live.draw(c, vb_aerr, a[:, 0], a[:, off + j] * ARCMIN)
+                self.live.draw(c, vb_att, a[:, 0], a[:, 1 + j] * deg)
         if "tilt" in stale:
-            deg = 180.0 / np.pi
             for j, c in enumerate(self.c_tilt):
-                live.draw(c, self.w_att.getPlotItem().vb, tl[:, 0], tl[:, 1 + j] * deg)
-        live.fit_y()
+                self.live.draw(c, vb_att, tl[:, 0], tl[:, 1 + j] * deg)
+
+    def _draw_aerr(self, a) -> None:
+        title = ("Attitude error (measured − reference)" if len(a) else
+                 "Attitude error — none yet (the near segment measures it, below 5 m)")
+        if title != self._aerr_title:
+            self._aerr_title = title
+            set_title(self.w_aerr, title, self.w_aerr.key_entries)
+        vb_aerr = self.w_aerr.getPlotItem().vb
+        off = 4 if self.reference == "tilt" else 7
+        for j, c in enumerate(self.c_aerr):
+            if self.reference == "tilt" and j == 1:       # the tilt sensor has no yaw
+                self.live.clear(c)
+                continue
+            self.live.draw(c, vb_aerr, a[:, 0], a[:, off + j] * ARCMIN)
 
     def _update_table(self) -> None:
         cols = [(self.pos_stats, j) for j in range(3)] + [(self.att_stats, j) for j in range(3)]

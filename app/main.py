@@ -49,7 +49,7 @@ from app.qtbridge import Bridge
 
 #: display refreshes per second: waiting for the next one is part of the latency (half
 #: the period on average); a frame costs the GUI ≈ 8 ms of CPU (app/plotstyle.py)
-DISPLAY_HZ = 40
+DISPLAY_HZ = 50
 #: without new data the window still redraws this often (s): read-outs, stopped state
 IDLE_FRAME_S = 0.25
 #: the bridge's kinds that ask for a frame (app.pacing.FramePacer)
@@ -372,7 +372,7 @@ class MainWindow(QMainWindow):
 
     # ------------------------------------------------------------------ timers and events
     def _refresh(self) -> None:
-        self.dashboard.refresh()
+        self.dashboard.refresh(sliced=True)
         if self.system_a is not None:
             self.system_a.refresh()
         w = self.device_tabs.currentWidget()

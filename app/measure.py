@@ -246,8 +246,8 @@ def main(argv=None) -> int:
         w.acq.post = post
     orig_refresh = dash.refresh
 
-    def refresh() -> None:
-        orig_refresh()
+    def refresh(*a, **kw) -> None:
+        orig_refresh(*a, **kw)
         if received:
             now = time.time()
             stage["refresh"].extend(now - r for r in received)

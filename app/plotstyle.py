@@ -12,6 +12,8 @@ their ranges follow the data in steps.
 
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
 import pyqtgraph as pg
 
@@ -95,19 +97,49 @@ class Follow:
                 self.on, self.shown = True, None
         return self.on
 
-    def set(self, lo: float, hi: float) -> bool:
-        """Show ``[lo, hi]`` (when following and it is not shown already)."""
+    def set(self, lo: float, hi: float, alone: bool = False) -> bool:
+        """Show ``[lo, hi]`` (when following and it is not shown already).  Linked views
+        follow the first one at once unless ``alone``: then only the first view moves
+        and each of the others when :meth:`place` is called for it."""
         if not self.active() or self.shown == (lo, hi):
             return False
         vb = self.views[0]
-        if self.axis == 0:
-            vb.setXRange(lo, hi, padding=0)
-        else:
-            vb.setYRange(lo, hi, padding=0)
+        with self._unlinked(vb, alone):
+            if self.axis == 0:
+                vb.setXRange(lo, hi, padding=0)
+            else:
+                vb.setYRange(lo, hi, padding=0)
         self.shown = (lo, hi)
         return True
 
-    def follow_x(self, lo: float, hi: float) -> bool:
+    def place(self, vb) -> None:
+        """Give ``vb`` (one of the views) the range shown by the first one, the others
+        left where they are (a frame drawn a plot at a time, see Dashboard.refresh)."""
+        if not self.on or self.shown is None:
+            return
+        lo, hi = self.shown
+        if tuple(vb.viewRange()[self.axis]) == (lo, hi):
+            return
+        with self._unlinked(vb, True):
+            if self.axis == 0:
+                vb.setXRange(lo, hi, padding=0)
+            else:
+                vb.setYRange(lo, hi, padding=0)
+
+    @contextlib.contextmanager
+    def _unlinked(self, vb, alone: bool):
+        """The other views ignore ``vb``'s change meanwhile (pyqtgraph's linked views
+        copy each other's range at once, in both directions) when ``alone``."""
+        others = [v for v in self.views if v is not vb] if alone else []
+        for v in others:
+            v.blockLink(True)
+        try:
+            yield
+        finally:
+            for v in others:
+                v.blockLink(False)
+
+    def follow_x(self, lo: float, hi: float, alone: bool = False) -> bool:
         """A time axis: ``[lo, hi]`` widened to whole steps."""
         if not (np.isfinite(lo) and np.isfinite(hi)):
             return False
@@ -115,7 +147,7 @@ class Follow:
         a, b = np.floor(lo / step) * step, np.ceil(hi / step) * step
         if b <= a:
             b = a + step
-        return self.set(float(a), float(b))
+        return self.set(float(a), float(b), alone)
 
     def follow_y(self, lo: float, hi: float) -> bool:
         """A value axis: kept while it holds ``[lo, hi]`` and is under twice what they
@@ -221,39 +253,53 @@ class LiveCurves:
             curve.setData([], [])
         self._extent.pop(id(curve), None)
 
-    def follow(self, t_lo: float, t_hi: float) -> bool:
+    def follow(self, t_lo: float, t_hi: float, alone: bool = False) -> bool:
         """Set the time range from the data's ``[t_lo, t_hi]``; True when the visible
-        time range or the width changed since the curves were drawn (draw them all)."""
+        time range or the width changed since the curves were drawn (draw them all).
+
+        ``alone``: only the first (master) view moves now, each other view when
+        :meth:`place` is called for it — a frame drawn one plot at a time."""
         if np.isfinite(t_lo) and np.isfinite(t_hi):
-            if self.x.follow_x(t_lo, t_hi):
-                self.apply()
+            if self.x.follow_x(t_lo, t_hi, alone):
+                self.apply([self.master] if alone else None)
         now = self.view_x()
         changed = now != self.drawn_x
         self.drawn_x = now
         return changed
 
-    def fit_y(self) -> None:
-        """Each view box's value range from the extents of its curves."""
+    def place(self, views) -> None:
+        """The time range :meth:`follow` set (``alone``) given to ``views`` now."""
+        for vb in views:
+            if vb is not self.master and any(vb is v for v in self.x.views):
+                self.x.place(vb)
+        self.apply(views)
+
+    def fit_y(self, views=None) -> None:
+        """Each view box's value range from the extents of its curves (of ``views``
+        only, when given)."""
         per: dict[int, list] = {}
         for vbid, lo, hi in self._extent.values():
             per.setdefault(vbid, []).append((lo, hi))
+        only = None if views is None else {id(v) for v in views}
         moved = False
         for vbid, f in self.y.items():
+            if only is not None and vbid not in only:
+                continue
             if vbid in per:
                 lo = min(a for a, _ in per[vbid])
                 hi = max(b for _, b in per[vbid])
                 moved |= f.follow_y(lo, hi)
         if moved:
-            self.apply()
+            self.apply(views)
 
-    def apply(self) -> None:
+    def apply(self, views=None) -> None:
         """Give every view box its new range's transform now, before the paint.
 
         pyqtgraph defers it to the paint (``ViewBox.prepareForPaint``): the transform
         then changes while the scene is painted, which asks for a second paint — every
         plot painted twice in the frame its range moved (10 paints instead of 5 on the
         dashboard's time steps)."""
-        for vb in self._views():
+        for vb in self._views() if views is None else views:
             vb.updateMatrix()
 
     def _views(self):

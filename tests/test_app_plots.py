@@ -278,3 +278,51 @@ def test_value_axes_widen_and_never_narrow(dash, qtbot):
     (_, _), (y0, y1) = d.w_perr.getPlotItem().vb.viewRange()
     assert y1 - y0 < 10                       # the short labels are back on screen
     assert widths[2:] == [widths[1]] * 3
+
+
+def test_a_sliced_frame_draws_one_plot_per_turn_of_the_event_loop(dash, qtbot):
+    """The window's frames (refresh(sliced=True)): the position plot at once, the other
+    plots at the next turns of the event loop, timers handled in between (the GUI
+    thread is never held for a whole frame), each plot painted once, and in the end
+    the same curves as a frame drawn at once."""
+    from PySide6.QtCore import QTimer
+    from PySide6.QtWidgets import QApplication
+
+    d = dash
+    qtbot.waitExposed(d)
+    d.add_sample(_near(T0 + np.arange(40) * 0.02))
+    d.refresh()
+    for _ in range(5):          # the first data widen the axes: laid out and painted again
+        QApplication.processEvents()
+        qtbot.wait(10)
+    order = []
+    draw_aerr = d._draw_aerr
+
+    def traced(a):
+        order.append("attitude error plot")
+        draw_aerr(a)
+
+    d._draw_aerr = traced
+    d.add_sample(_near(T0 + 0.8 + np.arange(40) * 0.02))     # the time axis steps
+    x_pos = d.c_pos[0].xData.copy()
+
+    def frame():
+        QTimer.singleShot(0, lambda: order.append("a timer"))
+        d.refresh(sliced=True)
+        assert len(d.c_pos[0].xData) > len(x_pos)            # the position plot: now
+        assert len(d.c_att[0].xData) == 40                   # the attitude plot: not yet
+        qtbot.waitUntil(lambda: not d._pending, timeout=2000)
+        QApplication.processEvents()
+
+    paints = _paints_per_plot(d, qtbot, frame)
+    assert order == ["a timer", "attitude error plot"]
+    assert paints == [1] * 5
+    assert np.array_equal(d.c_att[0].xData, d.att.view()[:, 0])   # the ring's 50 rows
+    ranges = {tuple(np.round(w.getPlotItem().vb.viewRange()[0], 9))
+              for w in (d.w_pos, d.w_perr, d.w_perr_z, d.w_att, d.w_aerr)}
+    assert len(ranges) == 1                                  # one time range again
+    sliced = [c.yData.copy() for c in d.c_pos + d.c_perr + d.c_att + d.c_aerr]
+    d._stale |= {"pos", "att", "tilt"}
+    d.refresh()                                              # the same frame at once
+    at_once = [c.yData for c in d.c_pos + d.c_perr + d.c_att + d.c_aerr]
+    assert all(np.array_equal(u, v, equal_nan=True) for u, v in zip(sliced, at_once))
