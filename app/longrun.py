@@ -32,10 +32,8 @@ def rss_mb() -> float:
 
 
 def _spin(app, seconds: float) -> None:
-    from PySide6.QtCore import QEventLoop
-    end = time.time() + seconds
-    while time.time() < end:
-        app.processEvents(QEventLoop.AllEvents, 50)
+    from app.pacing import run_events
+    run_events(seconds)
 
 
 def run(out: Path, minutes: float, every_s: float, rig: str | None = None) -> list[dict]:

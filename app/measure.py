@@ -18,7 +18,8 @@ measures what an operator sees:
 issue 13), for the before/after table in docs/benchmarks.md.  ``--profile FILE``
 profiles every thread (``app.profiling``) of the GUI process into ``FILE`` and of the
 worker into ``FILE.worker`` and prints the top entries of each.  ``--record FILE``
-records a session meanwhile and reports its rows.
+records a session meanwhile (Stop is pressed before the window closes, so that it
+ends as ``success``) and reports its rows.
 
 The last line is, for scripts::
 
@@ -180,7 +181,7 @@ def main(argv=None) -> int:
                     help="say what ran during each GUI-thread stall (every event timed)")
     args = ap.parse_args(argv)
     os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
-    from PySide6.QtCore import QEvent, QEventLoop, QObject, QTimer
+    from PySide6.QtCore import QEvent, QObject, QTimer
     from PySide6.QtWidgets import QApplication
 
     from app import profiling
@@ -195,13 +196,7 @@ def main(argv=None) -> int:
     if args.profile:
         profiling.start()
 
-    def spin(s: float) -> None:
-        """Run the event loop for ``s`` seconds as ``app.exec()`` does: waiting for
-        events (a loop of ``processEvents`` calls would never wait: it burnt a core of
-        the GUI process and held its GIL, against the reader thread and the worker)."""
-        loop = QEventLoop()
-        QTimer.singleShot(max(int(s * 1000), 1), loop.quit)
-        loop.exec()
+    from app.pacing import run_events as spin
 
     t0 = time.time()
     kw = {"worker": False} if args.inprocess else {
@@ -346,6 +341,8 @@ def main(argv=None) -> int:
           f"({100 * render / run_s:.0f} % of one core, wall time)")
     print(w.status.text())
     print("bridge:", dict(w.bridge.stats))
+    if args.record:
+        w.stop()          # a recorded run ends as an operator ends it: Stop, then close
     t1 = time.time()
     w.close()
     print(f"close: engine shutdown {w.close_stop_s:.3f} s, whole close {time.time() - t1:.3f} s")
@@ -355,9 +352,15 @@ def main(argv=None) -> int:
     if args.record:
         from core.session import read_session
         path = getattr(w, "last_recording", None) or args.record
+        from core.session.report.analysis import stream_rows
         s = read_session(path, streams="1d")
         print(f"recording {path}: status {s.status}, "
               + ", ".join(f"{k} {v}" for k, v in sorted(s.n_samples.items())))
+        rows = stream_rows(s)
+        missing = sum(int(r["missing_frames"] or 0) for r in rows)
+        thinned = [f"{r['group']} every {r['every']}" for r in rows if r["every"] > 1]
+        print(f"recording: {len(rows)} raw streams, {missing} frames missing"
+              + (f"; thinned by design: {', '.join(thinned)}" if thinned else ""))
     if args.profile:
         pst = profiling.stop(args.profile)
         if pst is not None:

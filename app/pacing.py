@@ -59,3 +59,15 @@ class FramePacer(QObject):
         self.last = time.monotonic()
         self.frames += 1
         self.draw()
+
+
+def run_events(seconds: float) -> None:
+    """Run the GUI's event loop for ``seconds`` as ``app.exec()`` does, waiting for
+    events.  (A loop of ``processEvents`` calls never waits: it burns a core of the GUI
+    process and holds its GIL against the worker's reader thread — the tools that drive
+    the window for a while, app.measure, app.screenshots, app.longrun, use this.)"""
+    from PySide6.QtCore import QEventLoop
+
+    loop = QEventLoop()
+    QTimer.singleShot(max(int(seconds * 1000), 1), loop.quit)
+    loop.exec()

@@ -14,15 +14,12 @@ from __future__ import annotations
 
 import os
 import sys
-import time
 from pathlib import Path
 
 
 def _spin(app, seconds: float) -> None:
-    from PySide6.QtCore import QEventLoop
-    end = time.time() + seconds
-    while time.time() < end:
-        app.processEvents(QEventLoop.AllEvents, 50)
+    from app.pacing import run_events
+    run_events(seconds)
 
 
 def _save(widget, path: Path, limit_kb: int = 290) -> None:

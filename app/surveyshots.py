@@ -16,10 +16,8 @@ from pathlib import Path
 
 
 def _spin(app, seconds: float) -> None:
-    from PySide6.QtCore import QEventLoop
-    end = time.time() + seconds
-    while time.time() < end:
-        app.processEvents(QEventLoop.AllEvents, 50)
+    from app.pacing import run_events
+    run_events(seconds)
 
 
 def shots(app, out_dir: Path) -> list[Path]:

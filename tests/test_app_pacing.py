@@ -55,3 +55,19 @@ def test_bad_rates_are_refused():
         FramePacer(lambda: None, 0.0)
     with pytest.raises(ValueError):
         FramePacer(lambda: None, 40.0, idle_s=0.0)
+
+
+def test_run_events_handles_events_and_waits_for_them(qtbot):
+    """app.pacing.run_events runs the event loop for a time, sleeping between events
+    (the processEvents loops it replaced burnt a core of the GUI process)."""
+    from PySide6.QtCore import QTimer
+
+    from app.pacing import run_events
+
+    fired = []
+    QTimer.singleShot(50, lambda: fired.append(time.monotonic()))
+    t0, c0 = time.monotonic(), time.thread_time()
+    run_events(0.3)
+    wall, cpu = time.monotonic() - t0, time.thread_time() - c0
+    assert fired and 0.28 <= wall < 1.0
+    assert cpu < 0.05, f"{cpu:.3f} s of CPU in 0.3 s: the loop did not wait"
