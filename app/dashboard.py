@@ -422,11 +422,15 @@ class Dashboard(QWidget):
         p = break_gaps(self.pos.snapshot(), GAP_S)
         a = break_gaps(self.att.snapshot(), GAP_S)
         tl = break_gaps(self.tilt.snapshot(), GAP_S)
-        # the time range of the measurements (the tilt sensor's ring may reach further
-        # back: what it holds before them is not on screen); the tilt's alone before
-        # the first measurement
+        # the time range: from the oldest row of the position ring (every segment's
+        # samples are there: once full it covers the least time) to the newest
+        # measurement; what the attitude and tilt rings hold before it scrolls off the
+        # left edge (in a long run they reach minutes further back and squeezed the
+        # position curves into the right fifth of the plots); before any position the
+        # attitude's, before any measurement the tilt sensor's
+        first = next((r for r in (p, a, tl) if len(r)), None)
+        lo = float(first[0, 0]) if first is not None else np.nan
         meas = [r for r in (p, a) if len(r)] or [r for r in (tl,) if len(r)]
-        lo = min((r[0, 0] for r in meas), default=np.nan)
         hi = max((r[-1, 0] for r in meas), default=np.nan)
         if self.live.follow(lo, hi, alone=True):    # a new time range: every curve again
             stale = {"pos", "att", "tilt"}

@@ -326,3 +326,21 @@ def test_a_sliced_frame_draws_one_plot_per_turn_of_the_event_loop(dash, qtbot):
     d.refresh()                                              # the same frame at once
     at_once = [c.yData for c in d.c_pos + d.c_perr + d.c_att + d.c_aerr]
     assert all(np.array_equal(u, v, equal_nan=True) for u, v in zip(sliced, at_once))
+
+
+def test_time_range_follows_the_position_ring_when_the_others_reach_further_back(dash):
+    """Seen in an 8-minute run: the attitude ring (near passes only) still held samples
+    from minute one while the position ring (every sample) held the last 100 s; the time
+    axis spanned them all and the position curves filled the right fifth of the plots."""
+    d = dash                                   # rings of 50 rows
+    d.add_sample(_near(T0 + np.arange(40) * 0.02))           # 0 – 0.8 s: both rings
+    d.add_sample(_far(T0 + 1.0 + np.arange(200) * 0.05))     # 1 – 11 s: position only
+    d.add_tilt({"t": T0 + np.arange(50) * 0.01, "pitch": np.zeros(50), "roll": np.zeros(50)})
+    d.refresh()
+    x0, x1 = d.w_pos.getPlotItem().vb.viewRange()[0]
+    p_first, p_last = d.pos.view()[0, 0], d.pos.view()[-1, 0]
+    assert p_first > 8.0                       # the position ring wrapped: its last 50 rows
+    assert p_first - 0.5 <= x0 <= p_first     # the axis starts at them, not at 0 s
+    assert x1 >= p_last
+    for w in (d.w_att, d.w_aerr):             # one time range for every plot
+        assert tuple(w.getPlotItem().vb.viewRange()[0]) == (x0, x1)
