@@ -37,7 +37,7 @@ Recording: a :class:`devices.recorder.SessionSink` on a
 :class:`core.session.SessionRecorder` (kind ``acquisition``, the groups of
 ``posemeter acquire``), attached and detached while the engine runs through a
 gate, so recording can start and stop without restarting the acquisition.  The
-recorder flushes every second: a crash loses at most that.
+recorder flushes every 0.25 s: a crash loses at most that.
 
 Length (over 400 lines): one controller owns the engine's lifecycle, the pipelines it
 subscribes and the recording, which must start and stop together.

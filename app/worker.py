@@ -34,7 +34,7 @@ A reader thread in the GUI process receives and hands everything to the
 :class:`app.qtbridge.Bridge` (the one way into the GUI thread).  When the pipe ends
 without a ``closed`` message the worker died: the reader posts ``worker`` with its exit
 code and the recording's path; the window shows the fault; the recording's file is
-readable up to its last flush (the recorder flushes every second) and ``Start``
+readable up to its last flush (the recorder flushes four times a second) and ``Start``
 starts a new worker.  A worker whose GUI dies sees its pipe end and closes the
 recording and the rig itself.
 

@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from core.session.recorder import background_priority
 from devices.base import Frame, strongest_peaks
 
 _UNITS = {"width": "px", "n_peaks": "1", "strobe": "1", "image": "DN"}
@@ -65,6 +66,7 @@ class SessionSink:
         self.stats["queued_rows"] += n
 
     def _write_loop(self) -> None:
+        background_priority()                 # the live path first; this one has a queue
         while True:
             item = self._q.get()
             if item is None:

@@ -47,6 +47,30 @@ from core.session.writing import (
 
 #: rows of at least this many values (raw lines, images) are compressed and checksummed
 WIDE_ROW_VALUES = 256
+#: the recorder's threads run this much nicer than the rest of the process
+BACKGROUND_NICE = 10
+#: seconds between timed flushes: what a kill loses at most, and the size of the
+#: compression bursts (at 1 s, 0.25 s of CPU compressing a second of raw lines at once
+#: made the live path's latency tail on a 2-core machine: p99 155–256 ms recording, 142–150
+#: ms at 0.25 s; issue 13)
+FLUSH_INTERVAL_S = 0.25
+
+
+def background_priority(niceness: int = BACKGROUND_NICE) -> bool:
+    """Lower the calling thread's CPU priority by ``niceness`` (Linux: per-thread nice;
+    elsewhere nothing).  True when it was lowered.
+
+    For the recorder's threads: they have seconds of buffer (the flush interval, the
+    sink's queue), the live path has milliseconds.  Compressing a second of raw lines
+    (33 MB at the simulated rig's rate, ≈ 0.25 s of CPU) at the flush used to compete
+    on equal terms with the pipelines on a 2-core machine (issue 13)."""
+    try:
+        tid = threading.get_native_id()
+        now = os.getpriority(os.PRIO_PROCESS, tid)
+        os.setpriority(os.PRIO_PROCESS, tid, min(19, now + int(niceness)))
+        return True
+    except (AttributeError, OSError):
+        return False
 
 
 class SessionRecorder:
@@ -74,7 +98,8 @@ class SessionRecorder:
         Units by ``"section/group/name"``, ``"group/name"`` or ``"name"``;
         :data:`layout.DEFAULT_UNITS` fills in the usual names.
     flush_interval:
-        Seconds between timed flushes (``None``: flush only on :meth:`flush`/close).
+        Seconds between timed flushes (``None``: flush only on :meth:`flush`/close);
+        :data:`FLUSH_INTERVAL_S` by default.
     compression:
         ``"auto"``: LZF + shuffle + Fletcher-32 for integer rows of ≥ 256 values (raw
         lines, images: ratio ≈ 2 at ≈ 140 MB/s on one core, so it keeps up with the soak
@@ -87,7 +112,7 @@ class SessionRecorder:
     def __init__(self, path: str | os.PathLike, kind: str, *, config: Mapping | None = None,
                  calibrations: Mapping[str, Mapping] | None = None,
                  provenance: Mapping[str, Any] | None = None, title: str = "",
-                 units: Mapping[str, str] | None = None, flush_interval: float | None = 1.0,
+                 units: Mapping[str, str] | None = None, flush_interval: float | None = FLUSH_INTERVAL_S,
                  compression: str | None = "auto", chunk_bytes: int = 1 << 20,
                  max_pending_bytes: int = 64 << 20, overwrite: bool = False,
                  session_uuid: str | None = None):
@@ -325,6 +350,7 @@ class SessionRecorder:
             self.flush_count += 1
 
     def _timer_loop(self) -> None:
+        background_priority()
         while not self._stop.wait(self.flush_interval):
             try:
                 self.flush()
