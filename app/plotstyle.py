@@ -114,8 +114,16 @@ class Follow:
 
     def place(self, vb) -> None:
         """Give ``vb`` (one of the views) the range shown by the first one, the others
-        left where they are (a frame drawn a plot at a time, see Dashboard.refresh)."""
+        left where they are (a frame drawn a plot at a time, see Dashboard.refresh).
+
+        A view linked to the first gets it the way pyqtgraph's link does (views one
+        above the other lined up on screen: the same time at the same x however wide
+        their axes), so following alone looks as following linked did."""
         if not self.on or self.shown is None:
+            return
+        first = self.views[0]
+        if vb.linkedView(self.axis) is first:
+            vb.linkedViewChanged(first, self.axis)   # blocks first's echo itself
             return
         lo, hi = self.shown
         if tuple(vb.viewRange()[self.axis]) == (lo, hi):

@@ -200,6 +200,17 @@ def test_a_long_fault_text_keeps_the_header_one_line_at_1024(qtbot):
     assert d.width() <= 1024
 
 
+def _assert_linked_ranges(d):
+    """Every plot shows the time range pyqtgraph's link to the position plot gives it
+    (lined up on screen with it): placing it again changes nothing."""
+    master = d.w_pos.getPlotItem().vb
+    for w in (d.w_perr, d.w_perr_z, d.w_att, d.w_aerr):
+        vb = w.getPlotItem().vb
+        before = tuple(vb.viewRange()[0])
+        vb.linkedViewChanged(master, 0)
+        assert tuple(vb.viewRange()[0]) == pytest.approx(before, abs=1e-9), w
+
+
 def _paints_per_plot(d, qtbot, frames):
     """Paint events of each of the five plots' viewports while ``frames()`` runs."""
     from PySide6.QtCore import QEvent, QObject
@@ -318,9 +329,7 @@ def test_a_sliced_frame_draws_one_plot_per_turn_of_the_event_loop(dash, qtbot):
     assert order == ["a timer", "attitude error plot"]
     assert paints == [1] * 5
     assert np.array_equal(d.c_att[0].xData, d.att.view()[:, 0])   # the ring's 50 rows
-    ranges = {tuple(np.round(w.getPlotItem().vb.viewRange()[0], 9))
-              for w in (d.w_pos, d.w_perr, d.w_perr_z, d.w_att, d.w_aerr)}
-    assert len(ranges) == 1                                  # one time range again
+    _assert_linked_ranges(d)                                 # one time range again
     sliced = [c.yData.copy() for c in d.c_pos + d.c_perr + d.c_att + d.c_aerr]
     d._stale |= {"pos", "att", "tilt"}
     d.refresh()                                              # the same frame at once
@@ -342,5 +351,29 @@ def test_time_range_follows_the_position_ring_when_the_others_reach_further_back
     assert p_first > 8.0                       # the position ring wrapped: its last 50 rows
     assert p_first - 0.5 <= x0 <= p_first     # the axis starts at them, not at 0 s
     assert x1 >= p_last
-    for w in (d.w_att, d.w_aerr):             # one time range for every plot
-        assert tuple(w.getPlotItem().vb.viewRange()[0]) == (x0, x1)
+    _assert_linked_ranges(d)                  # one time range for every plot
+
+
+def test_plots_one_above_the_other_show_a_time_at_the_same_screen_x(dash, qtbot):
+    """The position plot's view is narrower than the attitude plot's under it (its right
+    Z axis): a sliced frame gives each its time range as pyqtgraph's link does, lined up
+    on screen, so a moment sits at the same x in both."""
+    from PySide6.QtCore import QPointF
+    from PySide6.QtWidgets import QApplication
+
+    d = dash
+    qtbot.waitExposed(d)
+    for k in range(6):
+        d.add_sample(_near(T0 + k * 0.4 + np.arange(20) * 0.02))
+        d.refresh(sliced=True)
+        qtbot.waitUntil(lambda: not d._pending, timeout=2000)
+        QApplication.processEvents()
+
+    def screen_x(w, t):
+        vb = w.getPlotItem().vb
+        return w.mapToGlobal(w.mapFromScene(vb.mapViewToScene(QPointF(t, 0.0)))).x()
+
+    wp, wa = d.w_pos.getPlotItem().vb, d.w_att.getPlotItem().vb
+    assert wp.sceneBoundingRect().width() < wa.sceneBoundingRect().width() - 10
+    for t in (0.5, 1.5, 2.2):
+        assert abs(screen_x(d.w_pos, t) - screen_x(d.w_att, t)) <= 1
