@@ -91,16 +91,18 @@ class SimpleScene:
         return self.position(t)[..., 2] >= self.switch_mm
 
     def line_spots(self, camera: str, t: np.ndarray, counter: np.ndarray) -> tuple:
-        """Per frame: true spot position u (px), relative brightness (0 when dark), LED index."""
+        """Per frame: true spot position u (px), relative brightness (0 when dark), LED
+        index (-1 while the outer ring is dark: the strobe slot the board reports)."""
         t = np.asarray(t, dtype=float)
         led = np.asarray(counter) % 4
         P = self.leds_world(t, "outer")[np.arange(t.size), led]
         cam = self.linecams[camera]
         u = cam.project(P)
         z = P[:, 2]
-        bright = np.where(self.far_lit(t), (8000.0 / z) ** 2, 0.0)
+        lit = self.far_lit(t)
+        bright = np.where(lit, (8000.0 / z) ** 2, 0.0)
         bright = np.where((u > -10) & (u < cam.pixels + 10), bright, 0.0)
-        return u, bright, led
+        return u, bright, np.where(lit, led, -1)      # -1: ring dark, no slot lit
 
     def tilt(self, t: np.ndarray) -> np.ndarray:
         """What a dual-axis inclinometer on the target reads: (x, y) = (pitch, roll) rad."""

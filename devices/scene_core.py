@@ -96,16 +96,21 @@ class CoreScene:
 
     def line_spots(self, camera: str, t, counter) -> tuple:
         """True spot ``u`` (px) on ``camera`` (the true, uncalibrated rig), relative
-        brightness (0: dark), lit LED (−1: none) per frame."""
+        brightness (0: dark), lit LED (−1: none — the cycle's dark slot, or the whole outer
+        ring off under ``switch_mm``) per frame."""
         t = np.atleast_1d(np.asarray(t, float))
         led = self.led_of(counter)
         P = self.outer_leds(t, led)
         cam = self.linecams[camera]
         u = cam.project(P)
         z = P[:, 2]
-        bright = np.where(z >= self.switch_mm, np.minimum((15000.0 / z) ** 2, 1.2), 0.0)
+        ring_on = z >= self.switch_mm
+        bright = np.where(ring_on, np.minimum((15000.0 / z) ** 2, 1.2), 0.0)
         bright = np.where((u > -10) & (u < cam.pixels + 10) & (led >= 0), bright, 0.0)
-        return u, bright, led
+        # under switch_mm the ring controller has the outer ring off: the boards report
+        # no lit slot, and the far segment's health does not count the frame (it showed
+        # "FAR segment FAULT" through every near pass)
+        return u, bright, np.where(ring_on, led, -1)
 
     def tilt(self, t) -> np.ndarray:
         e = self.attitude(t)

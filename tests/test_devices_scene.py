@@ -28,7 +28,8 @@ def test_core_scene_is_the_core_geometry_exactly():
         u, bright, L = s.line_spots(name, t, counter)
         # the boards image through the true rig (mounting errors and all)
         np.testing.assert_allclose(u, s.true_rig.camera(name).project(P), atol=1e-9)
-        np.testing.assert_array_equal(L, led)
+        # the slot of the pattern while the outer ring is on, -1 (none lit) while off
+        np.testing.assert_array_equal(L, np.where(P[:, 2] >= 5000, led, -1))
         np.testing.assert_array_equal(bright > 0, (P[:, 2] >= 5000) & (u > -10) & (u < 2058)
                                       & (led >= 0))
     np.testing.assert_allclose(s.tilt(t), e[:, [0, 2]] + np.radians([0.3, -0.2]), atol=1e-15)
