@@ -1,8 +1,8 @@
 """Live dashboard: position and attitude against time, their errors, running statistics.
 
 Data come from the bridge (kinds ``sample`` and ``tilt``, see :mod:`app.acquisition`)
-into preallocated ring buffers; the main window's one display timer calls
-:meth:`Dashboard.refresh`, which hands the curves copies of the rings that changed,
+into preallocated ring buffers; the main window's display pacer calls
+:meth:`Dashboard.refresh` (``sliced``: one plot per turn of the event loop), which hands the curves copies of the rings that changed,
 thinned to the plots' width in pixels (min/max per pixel column, gaps kept), with the
 ranges following the data in steps (:class:`app.plotstyle.LiveCurves`); nothing is
 drawn while the dashboard is not on screen.  Statistics are kept since the last reset: position

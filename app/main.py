@@ -7,8 +7,9 @@ frame and drop counts.
 
 Threads: the engine's threads and the pipelines never touch a widget; everything
 they produce reaches the GUI thread through the one :class:`app.qtbridge.Bridge`.
-One display timer (40 Hz: a sample waits 12 ms for it on average, issue 13's latency
-budget) redraws the visible plots that changed; a slower timer (2 Hz) polls
+One display pacer (:class:`app.pacing.FramePacer`: a frame as soon as data arrive, at
+most 50 a second) redraws the visible plots that changed, the dashboard one plot per
+turn of the event loop; a slower timer (2 Hz) polls
 the engine's counters.  Closing the window closes the bridge first (nothing more is
 delivered), then stops the engine (its pipelines drop their backlog) and the
 simulated twins.
