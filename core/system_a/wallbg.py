@@ -42,6 +42,7 @@ class StaticWall:
         self.boxes: list[tuple[int, int, int, int]] = []     # (v0, v1, u0, u1) still learning
         self._B = self._F = self._ok = self._light = None
         self._dirty = True
+        self._model_frames = 0               # whole frames in the model (see learn)
 
     # ------------------------------------------------------------------ learning
     def learn(self, img, spots_uv, radius: float) -> None:
@@ -62,7 +63,14 @@ class StaticWall:
                     self.sum[v0:v1, u0:u1] -= img[v0:v1, u0:u1]
                     self.count[v0:v1, u0:u1] -= 1
             self.frames += 1
-            self._dirty = True
+            # the model is a full-frame pass (≈ 10–16 ms at 1280×1024): made again when its
+            # frames have grown by half, and at the last whole frame — not at every frame
+            # (frames n_min … n_learn cost 12–18 ms each instead of 2: the tracker's start-up
+            # backlog at 100 fps, issue 13); meanwhile a window is corrected with the model of
+            # at least 2/3 of the frames
+            if (self._B is None or self.frames >= 1.5 * self._model_frames
+                    or self.frames == self.n_learn):
+                self._dirty = True
             if self.frames == self.n_learn:
                 self._find_boxes()
             return
@@ -95,7 +103,11 @@ class StaticWall:
         if not self._dirty:
             return
         ok = self.count >= self.n_min
-        B = np.where(ok, self.sum / np.maximum(self.count, 1), 0).astype(np.float32)
+        bad = ~ok
+        # in place, without full-frame temporaries (the same float32 values as
+        # np.where(ok, sum / max(count, 1), 0))
+        B = np.divide(self.sum, np.maximum(self.count, 1), dtype=np.float32)
+        B[bad] = 0
         # lighting: normalised convolution of the valid pixels (holes do not darken it),
         # on an 8× reduced image (the light is smooth)
         H, W = self.shape
@@ -104,11 +116,14 @@ class StaticWall:
         num = cv2.GaussianBlur(cv2.resize(B, small, interpolation=cv2.INTER_AREA), (0, 0), sig)
         den = cv2.GaussianBlur(cv2.resize(ok.astype(np.float32), small,
                                           interpolation=cv2.INTER_AREA), (0, 0), sig)
-        self._light = np.maximum(cv2.resize(num / np.maximum(den, 1e-3), (W, H),
-                                            interpolation=cv2.INTER_LINEAR), 1e-6)
+        light = cv2.resize(num / np.maximum(den, 1e-3), (W, H), interpolation=cv2.INTER_LINEAR)
+        self._light = np.maximum(light, 1e-6, out=light)
         self._B = B
-        self._F = np.where(ok, B / self._light, 1).astype(np.float32)
+        F = np.divide(B, self._light, dtype=np.float32)
+        F[bad] = 1
+        self._F = F
         self._ok = ok
+        self._model_frames = self.frames
         self._dirty = False
 
     def _refresh(self, box) -> None:
