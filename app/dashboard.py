@@ -57,7 +57,8 @@ TABLE_S = 0.5
 
 
 HEALTH_TIP = ("per segment: epochs solved of those where it should see the target (last 200); "
-              "FAULT under the minimum.\nA device fault (status bar, device panels) comes "
+              "FAULT under the minimum; \"ring off\" while its LED ring is dark (the other "
+              "segment's range).\nA device fault (status bar, device panels) comes "
               "first: a board that delivers nothing makes the far segment fail too.")
 
 
@@ -317,7 +318,7 @@ class Dashboard(QWidget):
         self._show_health()
 
     def _show_health(self) -> None:
-        faults = [h for h in self.health.values() if h.get("fault")]
+        faults = [h for h in self.health.values() if h.get("fault") and not h.get("idle")]
         if faults:
             text = "; ".join(
                 f"{h['segment'].upper()} segment FAULT: "
@@ -327,7 +328,9 @@ class Dashboard(QWidget):
             _label(self.health_label, text, "color: #b00020; font-weight: bold")
             tip = text.replace("; ", "\n") + "\n\n" + HEALTH_TIP
         elif self.health:
+            # a segment whose ring is dark says so, not the figure of its last lit epochs
             _label(self.health_label, "  ".join(
+                f"{k}: ring off" if h.get("idle") else
                 f"{k}: {100 * h['solved'] / max(h['expected'], 1):.0f} % solved"
                 for k, h in sorted(self.health.items()) if h.get("expected")), "color: #444")
             tip = HEALTH_TIP

@@ -377,3 +377,15 @@ def test_plots_one_above_the_other_show_a_time_at_the_same_screen_x(dash, qtbot)
     assert wp.sceneBoundingRect().width() < wa.sceneBoundingRect().width() - 10
     for t in (0.5, 1.5, 2.2):
         assert abs(screen_x(d.w_pos, t) - screen_x(d.w_att, t)) <= 1
+
+
+def test_a_segment_whose_ring_is_off_says_so_not_its_last_figure(dash):
+    d = dash
+    d.add_health({"segment": "far", "solved": 200, "expected": 200, "fraction": 1.0,
+                  "fault": False, "cause": "", "idle": True})
+    d.add_health({"segment": "near", "solved": 150, "expected": 200, "fraction": 0.75,
+                  "fault": False, "cause": "", "idle": False})
+    assert d.health_label.text() == "far: ring off  near: 75 % solved"
+    d.add_health({"segment": "far", "solved": 0, "expected": 200, "fraction": 0.0,
+                  "fault": True, "cause": "x", "idle": True})        # idle wins: no FAULT
+    assert "FAULT" not in d.health_label.text()

@@ -84,3 +84,25 @@ def test_health_monitor_faults_under_half():
     assert h.fault and h.solved == 5 and h.expected == 15 and "LED ids" in h.cause
     m.add([True] * 50)
     assert not m.health().fault and m.health().expected == 50
+
+
+def test_health_monitor_is_idle_while_its_ring_is_dark_and_then_never_in_fault():
+    """The far segment under the hand-over range (its outer ring off) gets batches with no
+    epoch at all: after ``idle_after`` of them it is idle — no fault, whatever its last
+    lit epochs were — and the first lit epoch ends it."""
+    m = HealthMonitor("far", window=50, min_epochs=10, idle_after=3)
+    m.add([False] * 20)
+    assert m.health().fault and not m.health().idle
+    m.add([])
+    m.add(np.zeros(0, bool))
+    assert not m.health().idle                       # two dark batches: not yet
+    m.add([])
+    h = m.health()
+    assert h.idle and not h.fault and h.cause == "" and h.as_dict()["idle"]
+    m.add([False])                                   # lit again, still failing: the fault is back
+    assert m.health().fault and not m.health().idle
+    for _ in range(60):                              # a full window never resets idle counting
+        m.add([True])
+    for _ in range(3):
+        m.add([])
+    assert m.health().idle

@@ -34,6 +34,10 @@ class SegmentHealth:
     expected: int
     fault: bool
     cause: str = ""
+    #: its ring dark: the last ``idle_after`` batches held no epoch where it should see
+    #: the target (the far segment under the hand-over range, the near one above it);
+    #: never in fault meanwhile, whatever its last epochs were
+    idle: bool = False
 
     @property
     def fraction(self) -> float:
@@ -41,24 +45,32 @@ class SegmentHealth:
 
     def as_dict(self) -> dict:
         return {"segment": self.segment, "solved": self.solved, "expected": self.expected,
-                "fraction": self.fraction, "fault": self.fault, "cause": self.cause}
+                "fraction": self.fraction, "fault": self.fault, "cause": self.cause,
+                "idle": self.idle}
 
 
 class HealthMonitor:
     """Rolling solved fraction of one segment over its last ``window`` epochs."""
 
-    def __init__(self, segment: str, window: int = 200, min_epochs: int = 20):
+    def __init__(self, segment: str, window: int = 200, min_epochs: int = 20,
+                 idle_after: int = 10):
         self.segment = segment
         self.window = int(window)
         self.min_epochs = int(min_epochs)
+        self.idle_after = int(idle_after)
         self._ok: deque[bool] = deque(maxlen=self.window)
+        self._empty = 0                      # batches in a row without an epoch
 
     def add(self, solved) -> None:
-        """Epochs where the segment should see the target: ``solved`` one bool each."""
+        """One batch: its epochs where the segment should see the target, ``solved`` one
+        bool each (none: its ring was dark for the whole batch)."""
         self._ok.extend(bool(s) for s in solved)
+        self._empty = self._empty + 1 if len(solved) == 0 else 0
 
     def health(self) -> SegmentHealth:
         n = len(self._ok)
         k = int(sum(self._ok))
-        fault = n >= self.min_epochs and k < MIN_SOLVED * n
-        return SegmentHealth(self.segment, k, n, fault, CAUSES[self.segment] if fault else "")
+        idle = self._empty >= self.idle_after
+        fault = not idle and n >= self.min_epochs and k < MIN_SOLVED * n
+        return SegmentHealth(self.segment, k, n, fault, CAUSES[self.segment] if fault else "",
+                             idle)
