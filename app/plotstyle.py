@@ -103,12 +103,7 @@ class Follow:
         and each of the others when :meth:`place` is called for it."""
         if not self.active() or self.shown == (lo, hi):
             return False
-        vb = self.views[0]
-        with self._unlinked(vb, alone):
-            if self.axis == 0:
-                vb.setXRange(lo, hi, padding=0)
-            else:
-                vb.setYRange(lo, hi, padding=0)
+        self._set_range(self.views[0], lo, hi, alone)
         self.shown = (lo, hi)
         return True
 
@@ -126,9 +121,12 @@ class Follow:
             vb.linkedViewChanged(first, self.axis)   # blocks first's echo itself
             return
         lo, hi = self.shown
-        if tuple(vb.viewRange()[self.axis]) == (lo, hi):
-            return
-        with self._unlinked(vb, True):
+        if tuple(vb.viewRange()[self.axis]) != (lo, hi):
+            self._set_range(vb, lo, hi, True)
+
+    def _set_range(self, vb, lo: float, hi: float, alone: bool) -> None:
+        """``vb``'s range on this axis, the other views left alone when ``alone``."""
+        with self._unlinked(vb, alone):
             if self.axis == 0:
                 vb.setXRange(lo, hi, padding=0)
             else:
