@@ -206,7 +206,7 @@ class Recording:
 
     def __init__(self, path: str | Path, acq: "Acquisition", line_every: int = 1,
                  image_every: int = 6):
-        from core.session import SessionRecorder
+        from core.session.recorder_process import RecorderProcess
         from devices.recorder import SessionSink
 
         p = free_path(path)
@@ -214,7 +214,7 @@ class Recording:
         p.parent.mkdir(parents=True, exist_ok=True)
         from devices.rig_beams import session_kind
         kind, config = session_kind(acq.cfg)     # a System A rig records a "beams" session
-        self.rec = SessionRecorder(p, kind, config=config,
+        self.rec = RecorderProcess(p, kind, config=config,
                                    title=f"posemeter gui acquisition on {acq.cfg.name}",
                                    provenance={"command": "posemeter gui",
                                                "rig_file": acq.cfg.path})

@@ -303,8 +303,14 @@ class MainWindow(QMainWindow):
         """The acquisition worker died: say so, keep the window usable (Start restarts)."""
         self.worker_fault = d.get("message", "acquisition worker died")
         rec = d.get("recording")
-        msg = f"FAULT: {self.worker_fault}" + (
-            f"; the recording {Path(rec).name} is readable up to its last flush" if rec else "")
+        if not rec:
+            tail = ""
+        elif d.get("recording_closed"):
+            tail = (f"; the recording {Path(rec).name} was closed by its writer (status "
+                    "failed) and is readable")
+        else:
+            tail = f"; the recording {Path(rec).name} is readable up to its last flush"
+        msg = f"FAULT: {self.worker_fault}" + tail
         self._log_line(time.time(), "app", "error", msg + "; press Start to restart")
         self.dashboard.running = False
         self.act_start.setEnabled(True)

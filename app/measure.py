@@ -213,6 +213,7 @@ def main(argv=None) -> int:
     received: list[np.ndarray] = []       # sample times delivered, not yet refreshed
     drawn: list[np.ndarray] = []          # refreshed, not yet painted
     lat: list[np.ndarray] = []
+    lat_at: list[float] = []                   # when each of them was painted
     paints: list[float] = []
     # System B: the dashboard's samples and position plot; System A: its dashboard's
     # attitude samples ("beams") and attitude plot
@@ -258,6 +259,7 @@ def main(argv=None) -> int:
                 paints.append(now)
                 if drawn:
                     lat.append(now - np.concatenate(drawn))
+                    lat_at.append(now)
                     drawn.clear()
             return False
 
@@ -280,6 +282,7 @@ def main(argv=None) -> int:
     cpu0 = _cpu_s()
     tcpu0 = twin_cpu()
     wcpu0 = w.acq.worker_cpu_s() if hasattr(w.acq, "worker_cpu_s") else None
+    th0 = None
     if watch_events is not None:
         watch_events.name(w.display_timer, "display timer (refresh)")
         watch_events.name(w.stats_timer, "stats timer (counters)")
@@ -296,12 +299,17 @@ def main(argv=None) -> int:
         spin(0.05)
         if first is None and dash.samples:
             first = time.time() - t0
+        if th0 is None and time.time() - t0 > 1.0:      # the worker's threads, after Start
+            th0 = dict((getattr(w.acq, "_worker_stats", None) or {}).get("threads_cpu_s")
+                       or {}) or None
     run_s = time.time() - t0
     tick.stop()
     cpu = _cpu_s() - cpu0
     tcpu = twin_cpu() - tcpu0
     wcpu = (w.acq.worker_cpu_s() - wcpu0) if wcpu0 is not None else None
     w._poll_stats()
+    # the recording's writer process lives from Record to Stop: all its CPU is this run's
+    rcpu = w.acq.recorder_cpu_s() if hasattr(w.acq, "recorder_cpu_s") else 0.0
     st = w.acq.stats()
     eng = st.get("engine", {})
     skipped_b = sum(int(v) for k, v in eng.items()
@@ -318,6 +326,11 @@ def main(argv=None) -> int:
              f"{np.percentile(np.concatenate(v), 99) * 1e3:.0f}" for k, v in stage.items() if v]
     print("latency by stage (median / p99 ms from device time): " + ", ".join(parts)
           + f", painted {med:.0f} / {p99:.0f}")
+    if lat:
+        # where in the run the tail is (the simulated rig's motion differs from run to run)
+        win = np.floor((np.repeat(lat_at, [len(x) for x in lat]) - t0) / 10.0)
+        print("latency p99 by 10 s of the run (ms): " + " ".join(
+            f"{np.percentile(a[win == k], 99):.0f}" for k in np.unique(win)))
     pt = np.array(paints)
     pt = pt[pt >= t0 + 1.0]                     # after the first second
     fps = (len(pt) - 1) / (pt[-1] - pt[0]) if len(pt) > 1 else 0.0
@@ -333,7 +346,15 @@ def main(argv=None) -> int:
           + ("" if wcpu is None else
              f", worker process {wcpu:.1f} s ({100 * wcpu / run_s:.0f} % of one core)")
           + (f", twins' process {tcpu:.1f} s ({100 * tcpu / run_s:.0f} % of one core)"
-             if tcpu > 0 else ""))
+             if tcpu > 0 else "")
+          + (f", recorder's process {rcpu:.1f} s ({100 * rcpu / run_s:.0f} % of one core)"
+             if rcpu > 0 else ""))
+    wst = getattr(w.acq, "_worker_stats", None) or {}
+    th1 = wst.get("threads_cpu_s") or {}
+    if th1 and th0 is not None:
+        per = sorted(((th1[k] - th0.get(k, 0.0), k) for k in th1), reverse=True)
+        print("worker threads, CPU s over the run: " + ", ".join(
+            f"{k} {v:.1f}" for v, k in per if v >= 0.5))
     render = sum(float(c.get("twin_render_s", 0) or 0) for k, c in st.items()
                  if k != "engine" and isinstance(c, dict))
     print(f"simulated twins: own process {tcpu:.1f} s ({100 * tcpu / run_s:.0f} % of one core);"

@@ -34,7 +34,8 @@ A reader thread in the GUI process receives and hands everything to the
 :class:`app.qtbridge.Bridge` (the one way into the GUI thread).  When the pipe ends
 without a ``closed`` message the worker died: the reader posts ``worker`` with its exit
 code and the recording's path; the window shows the fault; the recording's file is
-readable up to its last flush (the recorder flushes four times a second) and ``Start``
+closed by the recording's own writer process (:mod:`core.session.recorder_process`:
+status ``failed``, every row it had received) and ``Start``
 starts a new worker.  A worker whose GUI dies sees its pipe end and closes the
 recording and the rig itself.
 
@@ -65,6 +66,9 @@ SEND_GAP_S = 0.002      # ... and at the soonest after the last batch
 #: what the sender sends as soon as it is posted (the dashboards' samples), not at the
 #: next period: the period's wait was ≈ 5 ms of the live path's median latency
 URGENT_KINDS = frozenset({"sample", "beams"})
+#: seconds a dead worker's recording writer is given to close the file (its last rows,
+#: the statistics, the end marker) before the window reports the fault
+RECORDER_CLOSE_S = 10.0
 DISPLAY_HZ = 30         # display frames (line, image) per device at most
 STATS_S = 0.5           # counters
 READY_TIMEOUT_S = 120.0
@@ -183,8 +187,10 @@ class _Worker:
     def _stats(self) -> dict:
         st = self.acq.stats()
         r = os.times()
+        rec = self.acq.recording
         return {"acq": st, "running": self.acq.running, "twin_pids": _twin_pids(self.acq),
-                "recording": None if self.acq.recording is None else self.acq.recording.path,
+                "recording": None if rec is None else rec.path,
+                "recorder_pid": getattr(getattr(rec, "rec", None), "pid", None),
                 "worker": {"cpu_s": r.user + r.system, **self.out.stats,
                            "threads_cpu_s": threads_cpu_s()}}
 
@@ -457,6 +463,7 @@ class WorkerAcquisition:
         self.conn = None
         self.pid: int | None = None
         self.twin_pids: list[int] = []
+        self.recorder_pid: int | None = None     # the recording's writer process, while recording
         self._reader: threading.Thread | None = None
         self._ids = itertools.count(1)
         self._replies: dict[int, tuple] = {}
@@ -562,8 +569,14 @@ class WorkerAcquisition:
             rec, self.recording = self.recording, None
             self._running = False
             self.t_stopped = time.time()
+            # the recording's writer process outlives the worker: it writes the rows it
+            # received and closes the file (status failed); wait for it, briefly
+            closed = None
+            if rec is not None and self.recorder_pid:
+                closed = _wait_pid_gone(self.recorder_pid, RECORDER_CLOSE_S)
+            self.recorder_pid = None
             self.post("worker", {"state": "dead", "exitcode": code, "message": self.fault,
-                                 "recording": rec})
+                                 "recording": rec, "recording_closed": closed})
             self._release_shm(unlink=True)
             # the blocks the display never heard of (the wall cameras' rings, a display
             # ring made just before the death): their names carry the worker's pid
@@ -579,6 +592,7 @@ class WorkerAcquisition:
             self._running = bool(payload.get("running"))
             if "twin_pids" in payload:           # a simulator started again: its new pid
                 self.twin_pids = list(payload["twin_pids"])
+            self.recorder_pid = payload.get("recorder_pid")
             return
         if kind == "frame":
             dev, counter, th, td, k, data, meta = payload
@@ -757,6 +771,10 @@ class WorkerAcquisition:
         """CPU seconds of the simulated twins' own process(es) (sim server)."""
         return sum(_proc_cpu_s(p) for p in self.twin_pids)
 
+    def recorder_cpu_s(self) -> float:
+        """CPU seconds of the recording's writer process so far (0 when not recording)."""
+        return _proc_cpu_s(self.recorder_pid) if self.recorder_pid else 0.0
+
     def describe(self) -> dict[str, Any]:
         return {"name": self.cfg.name, "path": self.cfg.path, "simulated": self.simulated,
                 "worker_pid": self.pid}
@@ -775,6 +793,25 @@ def threads_cpu_s() -> dict[str, float]:
             continue
         out[t.name] = out.get(t.name, 0.0) + (int(parts[11]) + int(parts[12])) / tick
     return out
+
+
+def _pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` runs (a zombie does not)."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return False
+
+
+def _wait_pid_gone(pid: int, timeout: float) -> bool:
+    """Wait until process ``pid`` (not our child) has ended; True if it did in time."""
+    end = time.monotonic() + timeout
+    while _pid_alive(pid):
+        if time.monotonic() > end:
+            return False
+        time.sleep(0.05)
+    return True
 
 
 def _proc_cpu_s(pid: int) -> float:

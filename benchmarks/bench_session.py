@@ -30,6 +30,7 @@ import numpy as np
 
 from core.far.peaks import simulate_lines
 from core.session import SessionRecorder, read_session
+from core.session.recorder_process import RecorderProcess
 
 BOARDS = 4
 RATE = 2000          # lines per second per board
@@ -81,19 +82,25 @@ def _run(label: str, writer, raw: bool, tmp: Path, check=None) -> dict:
     for _ in range(REPEATS):
         for p in tmp.glob(f"{label}*"):
             p.unlink()
+        # the writer's own process and the children it waited for (RecorderProcess)
+        k0 = os.times()
         c0, t0 = time.process_time(), time.perf_counter()
         writer(path, batches)
         wall = time.perf_counter() - t0
-        cpu = time.process_time() - c0
+        own = time.process_time() - c0
+        k1 = os.times()
+        cpu = own + (k1.children_user - k0.children_user) + (k1.children_system -
+                                                             k0.children_system)
         if best is None or wall < best[0]:
-            best = (wall, cpu)
-    wall, cpu = best
+            best = (wall, cpu, own)
+    wall, cpu, own = best
     if check:
         check(path)
     size = sum(p.stat().st_size for p in tmp.glob(f"{label}*"))
     raw_bytes = sum(sum(a.nbytes for c in bs for a in c.values()) + sum(
         a.nbytes for a in bl.values()) for bs, bl in batches)
     out = {"label": label, "wall": wall, "rtf": SECONDS / wall, "cpu": cpu / SECONDS,
+           "cpu_own": own / SECONDS,
            "mb_s": raw_bytes / wall / 1e6, "mb_min": size / SECONDS * 60 / 1e6,
            "ratio": raw_bytes / size}
     for p in tmp.glob(f"{label}*"):
@@ -101,10 +108,11 @@ def _run(label: str, writer, raw: bool, tmp: Path, check=None) -> dict:
     return out
 
 
-def _recorder(compression):
+def _recorder(compression, process: bool = False):
     def write(path, batches):
-        rec = SessionRecorder(path, "bench", flush_interval=1.0, compression=compression,
-                              units={"amplitude": "DN", "area": "px^2"})
+        make = RecorderProcess if process else SessionRecorder
+        rec = make(path, "bench", flush_interval=1.0, compression=compression,
+                   units={"amplitude": "DN", "area": "px^2"})
         for boards, blobs in batches:
             for b, cols in enumerate(boards):
                 rec.append("streams", f"board{b}", cols)
@@ -188,7 +196,8 @@ def run() -> str:
     try:
         replay_rows = _replays(tmp)
         rows = [
-            ("posemeter recorder, raw lines + peaks + blobs, auto (LZF on raw lines)",
+            ("posemeter recorder, raw lines + peaks + blobs, auto (shuffle + deflate by "
+             "core.session.chunks on raw lines)",
              _run("auto", _recorder("auto"), True, tmp, _check)),
             ("posemeter recorder, same, gzip level 1 everywhere",
              _run("gzip", _recorder("gzip"), True, tmp, _check)),
@@ -200,6 +209,10 @@ def run() -> str:
              _run("npsave", _npsave, True, tmp)),
             ("unchunked h5py (a dataset per batch), raw lines + peaks + blobs",
              _run("unchunked", _unchunked, True, tmp)),
+            ("posemeter recorder, same, LZF + shuffle by HDF5 (the default before issue 13)",
+             _run("lzf", _recorder("lzf"), True, tmp, _check)),
+            ("posemeter recorder in its own process (RecorderProcess), auto",
+             _run("process", _recorder("auto", process=True), True, tmp, _check)),
         ]
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -225,13 +238,24 @@ def run() -> str:
     none = rows[2][1]
     gz = rows[1][1]
     peaks = rows[3][1]
+    lzf = rows[6][1]
+    proc = rows[7][1]
     lines += ["",
-              f"The default (LZF + shuffle on raw lines, nothing on per-sample columns) keeps up "
-              f"with the soak rate {auto['rtf']:.1f}× over, using {auto['cpu']:.2f} of a core, "
-              f"and halves the file: {auto['mb_min'] / 1000:.2f} GB per minute instead of "
-              f"{none['mb_min'] / 1000:.2f}. gzip saves a further "
+              f"The default (shuffle + deflate on raw lines, each byte plane deflated only "
+              f"where that pays, made by `core.session.chunks` and written as whole chunks; "
+              f"nothing on per-sample columns) keeps up with the soak rate {auto['rtf']:.1f}× "
+              f"over, using {auto['cpu']:.2f} of a core, and halves the file: "
+              f"{auto['mb_min'] / 1000:.2f} GB per minute instead of "
+              f"{none['mb_min'] / 1000:.2f}. HDF5's own LZF + shuffle (the default before "
+              f"issue 13) gives about the same file ({lzf['mb_min'] / 1000:.2f} GB per minute) "
+              f"for {lzf['cpu']:.2f} of a core, holding the GIL while it compresses; the "
+              "default's chunks are deflate streams, readable by every HDF5 tool, and zlib "
+              "releases the GIL. In its own process (`RecorderProcess`, what `posemeter gui` "
+              f"and `posemeter acquire` use) the recorder costs {proc['cpu']:.2f} of a core in "
+              f"all, of which {proc['cpu_own']:.2f} in the acquiring process (pickling the "
+              "columns into a socket). gzip saves a further "
               f"{100 * (1 - gz['mb_min'] / auto['mb_min']):.0f} % but costs {gz['cpu']:.2f} of a "
-              "core (the option for archives read by tools without LZF). Uncompressed, the "
+              "core. Uncompressed, the "
               f"recorder runs at {none['rtf']:.1f}× real time ({none['cpu']:.2f} of a core), "
               f"unchunked h5py at {unch['rtf']:.1f}× ({unch['cpu']:.2f}) and np.save at "
               f"{nps['rtf']:.1f}× ({nps['cpu']:.2f}): all keep up, but unchunked h5py leaves "

@@ -204,12 +204,14 @@ def _run(args: argparse.Namespace) -> int:
     tmp = out / ".session.h5.partial"
     rec = None
     if not args.no_record:
-        from core.session import SessionRecorder
+        from core.session.recorder_process import RecorderProcess
         if tmp.exists():
             tmp.unlink()
         from devices.rig_beams import session_kind
         kind, config = session_kind(cfg)
-        rec = SessionRecorder(tmp, kind, config=config,
+        # in a process of its own, as the GUI's recording: its compression and writes do
+        # not hold up the drivers and pipelines (core.session.recorder_process)
+        rec = RecorderProcess(tmp, kind, config=config,
                               title=f"acquisition on {cfg.name}",
                               provenance={"command": " ".join(sys.argv)})
     lat = _Latency()

@@ -97,8 +97,10 @@ def test_killed_worker_is_a_fault_and_the_recording_stays_readable(qtbot, tmp_pa
         assert all(p.state == "faulted" for p in w.panels.values())
         assert w.act_start.isEnabled() and not w.act_stop.isEnabled()
         assert "FAULT" in w.events.toPlainText()
+        # the recording's writer process outlived the worker and closed the file
+        assert "closed by its writer" in w.status.text()
         s = read_session(path, streams="1d")
-        assert not s.complete and s.status == "interrupted"
+        assert s.complete and s.status == "failed"
         assert s.n_samples["results/far_points"] > 0 and s.n_samples["streams/tilt_tilt"] > 0
         # Start brings up a new worker
         w.record_box.setChecked(False)

@@ -93,8 +93,9 @@ def test_layout_is_nexus_with_units_on_every_dataset(tmp_path):
         assert e["streams/sensor"].attrs["signal"] == "line"
         assert list(e["streams/sensor"].attrs["axes"]) == ["t", "."]
         line = e["streams/sensor/line"]
-        assert line.chunks is not None and line.maxshape[0] is None and line.fletcher32
-        assert line.compression == "lzf"      # integer rows of >= 256 values
+        assert line.chunks is not None and line.maxshape[0] is None
+        # integer rows of >= 256 values: the filters every HDF5 reader has
+        assert line.compression == "gzip" and line.shuffle
         assert e["streams/sensor/t"].compression is None
         # configs and calibrations are JSON datasets, not attributes
         assert json.loads(e["config"][()])["scale"] == 1000.0
@@ -109,7 +110,8 @@ def test_layout_is_nexus_with_units_on_every_dataset(tmp_path):
 
 
 def test_compression_only_where_it_pays(tmp_path):
-    # "auto": per-sample columns and short rows uncompressed, long integer rows LZF
+    # "auto": per-sample columns and short rows uncompressed, long integer rows shuffle +
+    # deflate (core.session.chunks)
     p = tmp_path / "c.h5"
     rec = SessionRecorder(p, "toy", flush_interval=None)
     rec.append("streams", "a", {"t": np.zeros(3), "short": np.zeros((3, 8), np.uint16),
@@ -119,7 +121,7 @@ def test_compression_only_where_it_pays(tmp_path):
     rec.close()
     with h5py.File(p, "r") as f:
         g = f["entry/streams/a"]
-        assert [g[n].compression for n in ("t", "short", "long", "f")] == [None, None, "lzf",
+        assert [g[n].compression for n in ("t", "short", "long", "f")] == [None, None, "gzip",
                                                                           None]
 
 

@@ -10,7 +10,9 @@ kill loses at most one flush interval.  The ``end/`` group is written last, by
 
 Filters and chunk writes, chosen so that a kill never damages flushed rows (found by
 killing recordings at random moments, 59 times): wide integer rows (raw lines,
-images; ≥ 256 values) are compressed and carry the Fletcher-32 checksum, so a
+images; ≥ 256 values) are compressed (shuffle + deflate, the chunks made by
+:mod:`core.session.chunks` outside the GIL and written directly) and checksummed (the
+deflate stream's Adler-32; Fletcher-32 with the ``lzf`` and ``gzip`` options), so a
 corrupted chunk is reported by the reader instead of read as wrong numbers; such a
 chunk is written exactly once, whole (the rows of a partly filled chunk stay queued
 until it fills, or until close), because rewriting a compressed chunk changes its
@@ -36,6 +38,7 @@ import numpy as np
 
 import core
 from core.session import layout as L
+from core.session.chunks import deflate_shuffled
 from core.session.writing import (
     TEXT,
     as_column,
@@ -73,6 +76,62 @@ def background_priority(niceness: int = BACKGROUND_NICE) -> bool:
         return False
 
 
+def checked_columns(section: str, group: str, columns: Mapping[str, Any]) -> dict[str, np.ndarray]:
+    """The columns of one append to ``section/group`` as arrays (:func:`as_column`),
+    checked: a known section, at least one column, every column of the same length."""
+    if section not in L.SERIES_SECTIONS:
+        raise ValueError(f"section must be one of {L.SERIES_SECTIONS}, got {section!r}")
+    cols = {str(k): as_column(v, k) for k, v in columns.items()}
+    if not cols:
+        raise ValueError("append needs at least one column")
+    lengths = {len(a) for a in cols.values()}
+    if len(lengths) != 1:
+        raise ValueError(f"columns of {section}/{group} differ in length: "
+                         f"{ {k: len(a) for k, a in cols.items()} }")
+    return cols
+
+
+def column_spec(cols: Mapping[str, np.ndarray]) -> dict[str, tuple[str, tuple]]:
+    """What later appends to a group must match: column name → (``"str"`` or ``"num"``,
+    row shape)."""
+    return {n: ("str" if a.dtype.kind == "U" else "num", a.shape[1:]) for n, a in cols.items()}
+
+
+def matches_spec(section: str, group: str, cols: Mapping[str, np.ndarray],
+                 spec: Mapping[str, tuple[str, tuple]]) -> None:
+    """Raise ``ValueError`` unless ``cols`` has the group's columns (:func:`column_spec`
+    of its first append) with the same row shapes and kinds."""
+    if set(spec) != set(cols):
+        raise ValueError(f"{section}/{group} was created with columns {sorted(spec)}, "
+                         f"this append gives {sorted(cols)}")
+    for k, a in cols.items():
+        kind, tail = spec[k]
+        if a.shape[1:] != tail or (kind == "str") != (a.dtype.kind == "U"):
+            raise ValueError(f"{section}/{group}/{k}: rows of shape {a.shape[1:]} "
+                             f"({a.dtype}) do not match the dataset's {tail} ({kind})")
+
+
+def _write_chunks(ds: h5py.Dataset, start: int, rows: np.ndarray, chunk_rows: int) -> None:
+    """Write ``rows`` into ``ds`` from row ``start`` (a chunk boundary) as whole chunks
+    made by :func:`core.session.chunks.deflate_shuffled` (the last one padded with zeros
+    when the rows end inside it, as at close: HDF5 keeps edge chunks whole)."""
+    if start % chunk_rows:
+        raise RuntimeError(f"{ds.name}: a direct chunk write must start on a chunk "
+                           f"boundary, not at row {start}")
+    if not np.can_cast(rows.dtype, ds.dtype, "safe"):
+        ds[start:start + len(rows)] = rows          # HDF5's conversion and filters
+        return
+    tail = (0,) * (rows.ndim - 1)
+    for r0 in range(0, len(rows), chunk_rows):
+        part = rows[r0:r0 + chunk_rows]
+        if len(part) < chunk_rows:
+            full = np.zeros((chunk_rows,) + part.shape[1:], ds.dtype)
+            full[:len(part)] = part
+            part = full
+        ds.id.write_direct_chunk((start + r0,) + tail,
+                                 deflate_shuffled(np.asarray(part, dtype=ds.dtype)))
+
+
 class SessionRecorder:
     """Write one session file while it is being measured.
 
@@ -101,12 +160,17 @@ class SessionRecorder:
         Seconds between timed flushes (``None``: flush only on :meth:`flush`/close);
         :data:`FLUSH_INTERVAL_S` by default.
     compression:
-        ``"auto"``: LZF + shuffle + Fletcher-32 for integer rows of ≥ 256 values (raw
-        lines, images: ratio ≈ 2 at ≈ 140 MB/s on one core, so it keeps up with the soak
-        rate), nothing on per-sample columns (noisy floats do not compress);
-        ``"lzf"`` or ``"gzip"`` (level 1 + shuffle: ratio ≈ 2.6 but ≈ 50 MB/s, readable
-        by every HDF5 tool) on every numeric row of ≥ 256 values; ``None``: no filter at
-        all.  See ``docs/benchmarks.md``.
+        ``"auto"``: shuffle + deflate for integer rows of ≥ 256 values (raw lines,
+        images), made by :func:`core.session.chunks.deflate_shuffled` (ratio ≈ 2 on raw
+        lines at ≈ 2 ms per MB, a third of LZF's cost, the GIL released; readable by
+        every HDF5 tool), nothing on per-sample columns (noisy floats do not compress);
+        ``"lzf"`` (+ shuffle, Fletcher-32) or ``"gzip"`` (level 1 + shuffle + Fletcher-32:
+        ratio ≈ 2.6 but ≈ 13 ms per MB) by HDF5's own filters on every numeric row of ≥
+        256 values; ``None``: no filter at all.  See ``docs/benchmarks.md``.
+    background_nice:
+        How much nicer than the caller the flush thread runs (:func:`background_priority`;
+        0 in :class:`~core.session.recorder_process.RecorderProcess`'s child, which is
+        lowered as a whole).
     """
 
     def __init__(self, path: str | os.PathLike, kind: str, *, config: Mapping | None = None,
@@ -115,7 +179,7 @@ class SessionRecorder:
                  units: Mapping[str, str] | None = None, flush_interval: float | None = FLUSH_INTERVAL_S,
                  compression: str | None = "auto", chunk_bytes: int = 1 << 20,
                  max_pending_bytes: int = 64 << 20, overwrite: bool = False,
-                 session_uuid: str | None = None):
+                 session_uuid: str | None = None, background_nice: int = BACKGROUND_NICE):
         if compression not in ("auto", "lzf", "gzip", None):
             raise ValueError(f"compression must be 'auto', 'lzf', 'gzip' or None, got "
                              f"{compression!r}")
@@ -127,11 +191,13 @@ class SessionRecorder:
         self.chunk_bytes = int(chunk_bytes)
         self.max_pending_bytes = int(max_pending_bytes)
         self.flush_interval = flush_interval
+        self.background_nice = int(background_nice)
         self._lock = threading.RLock()
         self._pending: dict[tuple[str, str], list[dict[str, np.ndarray]]] = {}
         self._pending_bytes = 0
         self._columns: dict[tuple[str, str], dict[str, tuple]] = {}
         self._hold: dict[tuple[str, str], int] = {}     # rows per whole-chunk write, 0: none
+        self._direct: dict[tuple[str, str], set[str]] = {}   # datasets written by chunks.py
         self._statistics: Mapping | None = None
         self._error: BaseException | None = None
         self._closed = False
@@ -214,15 +280,7 @@ class SessionRecorder:
         self._raise_background_error()
         if self._closed:
             raise RuntimeError("session recorder is closed")
-        if section not in L.SERIES_SECTIONS:
-            raise ValueError(f"section must be one of {L.SERIES_SECTIONS}, got {section!r}")
-        cols = {str(k): as_column(v, k) for k, v in columns.items()}
-        if not cols:
-            raise ValueError("append needs at least one column")
-        lengths = {len(a) for a in cols.values()}
-        if len(lengths) != 1:
-            raise ValueError(f"columns of {section}/{group} differ in length: "
-                             f"{ {k: len(a) for k, a in cols.items()} }")
+        cols = checked_columns(section, group, columns)
         key = (section, str(group))
         with self._lock:
             if key not in self._columns:
@@ -231,15 +289,7 @@ class SessionRecorder:
                     self._entry[section][str(group)].attrs["description"] = str(description)
                 if record_every is not None and int(record_every) > 1:
                     self._entry[section][str(group)].attrs["record_every"] = int(record_every)
-            spec = self._columns[key]
-            if set(spec) != set(cols):
-                raise ValueError(f"{section}/{group} was created with columns {sorted(spec)}, "
-                                 f"this append gives {sorted(cols)}")
-            for k, a in cols.items():
-                kind, tail = spec[k]
-                if a.shape[1:] != tail or (kind == "str") != (a.dtype.kind == "U"):
-                    raise ValueError(f"{section}/{group}/{k}: rows of shape {a.shape[1:]} "
-                                     f"({a.dtype}) do not match the dataset's {tail} ({kind})")
+            matches_spec(section, group, cols, self._columns[key])
             self._pending.setdefault(key, []).append(cols)
             self._pending_bytes += sum(a.nbytes for a in cols.values())
             if self._pending_bytes > self.max_pending_bytes:
@@ -272,6 +322,7 @@ class SessionRecorder:
         wide_rows = min((int(np.clip(self.chunk_bytes // max(1, int(np.prod(
             cols[n].shape[1:], dtype=np.int64)) * cols[n].itemsize), 1, 4096)) for n in wide),
             default=0)
+        direct: set[str] = set()
         for name in order:
             a = cols[name]
             u = col_units[name]
@@ -281,11 +332,17 @@ class SessionRecorder:
             kw: dict[str, Any] = {}
             if name in wide:
                 rows = wide_rows
-                if self.compression == "gzip":
+                if self.compression == "auto":
+                    # the filters every HDF5 reader has; the chunks are made by
+                    # core.session.chunks (fast, GIL released) and written directly, and
+                    # the deflate stream's Adler-32 is their checksum
                     kw = {"compression": "gzip", "compression_opts": 1, "shuffle": True}
-                else:  # auto, lzf
-                    kw = {"compression": "lzf", "shuffle": True}
-                kw["fletcher32"] = True
+                    direct.add(name)
+                elif self.compression == "gzip":
+                    kw = {"compression": "gzip", "compression_opts": 1, "shuffle": True,
+                          "fletcher32": True}
+                else:  # lzf
+                    kw = {"compression": "lzf", "shuffle": True, "fletcher32": True}
             else:
                 row_bytes = max(1, int(np.prod(tail, dtype=np.int64)) * (8 if is_str else a.itemsize))
                 rows = int(np.clip(self.chunk_bytes // row_bytes, 1, 4096))
@@ -294,6 +351,7 @@ class SessionRecorder:
             ds.attrs["units"] = u
             spec[name] = ("str" if is_str else "num", tail)
         self._hold[(section, group)] = wide_rows if wide else 0
+        self._direct[(section, group)] = direct
         numeric = [n for n in order[1:] if spec[n][0] == "num"]
         # the plotted signal: the widest measured quantity (raw lines over peaks), not a counter
         measured = [n for n in numeric if n not in L.BOOKKEEPING] or numeric
@@ -322,6 +380,7 @@ class SessionRecorder:
             n_pend = sum(len(b[names[0]]) for b in batches)
             on_disk = g[names[0]].shape[0]
             hold = self._hold.get(key, 0)
+            direct = self._direct.get(key, ())
             end = on_disk + n_pend if (final or not hold) else (on_disk + n_pend) // hold * hold
             k = end - on_disk
             if k <= 0:
@@ -333,7 +392,10 @@ class SessionRecorder:
                 ds = g[name]
                 ds.resize(end, axis=0)
                 chunk = data[:k]
-                ds[on_disk:end] = chunk.astype(object) if chunk.dtype.kind == "U" else chunk
+                if name in direct:
+                    _write_chunks(ds, on_disk, chunk, hold)
+                else:
+                    ds[on_disk:end] = chunk.astype(object) if chunk.dtype.kind == "U" else chunk
                 if k < len(data):
                     rest[name] = data[k:]
             self._pending[key] = [rest] if rest else []
@@ -350,7 +412,8 @@ class SessionRecorder:
             self.flush_count += 1
 
     def _timer_loop(self) -> None:
-        background_priority()
+        if self.background_nice:
+            background_priority(self.background_nice)
         while not self._stop.wait(self.flush_interval):
             try:
                 self.flush()

@@ -1,0 +1,346 @@
+"""The session recorder in a process of its own: :class:`RecorderProcess`.
+
+Why: a recording of the simulated System B rig writes 33 MB/s of raw lines.  In the
+acquisition's interpreter, the recorder's appends, concatenations and h5py's writes
+(LZF + shuffle run inside h5py, holding the GIL) took a fifth to a third of a core and
+held the GIL for tens of milliseconds at each flush, so the live path's results waited
+behind them: on a 2-core machine the dashboard's latency p99 went from 87 ms to
+330–470 ms while recording (issue 13, ``docs/benchmarks.md``).  In a child process
+the same :class:`~core.session.recorder.SessionRecorder` works on its own GIL, at
+a lower CPU priority; the acquiring process only pickles each append's columns into
+a socket (a copy, ≈ 1 % of a core at 33 MB/s) — the socket's write releases the GIL.
+
+:class:`RecorderProcess` has the recorder's methods (``append``, ``add_calibration``,
+``set_statistics``, ``flush``, ``n_samples``, ``close``; attributes ``path``, ``kind``,
+``uuid``, ``start_time``), so :class:`devices.recorder.SessionSink` and the CLI use
+either.  Differences:
+
+* ``append`` checks its columns here (a known section, one length, the same columns and
+  row shapes as the group's first append) and raises ``ValueError`` at once as the
+  recorder does; what only the file can refuse (a full disk, a failed flush) comes back
+  from the child and is raised by the *next* call, as the recorder's own background
+  flush errors are.
+* If the acquiring process dies, the child sees its socket end, writes what it has and
+  closes the file with status ``failed`` and a note saying so: the session is complete
+  and readable, not interrupted.  If the child dies, the next call raises
+  ``RuntimeError``; the file is readable up to its last flush, as after a kill of the
+  in-process recorder.
+
+The child is ``python -m core.session.recorder_process FD`` (a bundle's executable runs
+``-m`` of its own modules the same way), one end of a socket pair as a
+``multiprocessing.connection.Connection``; not ``multiprocessing.Process``, whose spawn
+start re-runs the parent's ``__main__`` (Qt, in the GUI's worker) in the child.
+
+Messages, parent → child: ``("open", path, kind, options)`` (answered ``("ok", info)`` or
+``("failed", 0, type, text)``), ``("append", section, group, cols, units, description,
+record_every)``, ``("cal", name, record)``, ``("stats", statistics)`` (not answered),
+``("flush"|"n_samples", seq)``, ``("close", seq, status, note, statistics)`` (answered
+``("done", seq, value)`` or ``("failed", seq, type, text)``).  Child → parent, any time:
+``("error", type, text)`` for a call that was not answered.
+"""
+
+from __future__ import annotations
+
+import builtins
+import itertools
+import os
+import socket
+import subprocess
+import sys
+import threading
+from typing import Any, Mapping
+
+from core.session.recorder import BACKGROUND_NICE, checked_columns, column_spec, matches_spec
+
+#: the note of a session whose acquiring process ended without closing it
+ORPHAN_NOTE = ("the acquiring process ended without closing the recording; the recorder's "
+               "process wrote what it had received and closed the file")
+#: seconds to wait for the child to open the file
+OPEN_TIMEOUT_S = 60.0
+
+
+def _error(kind: str, text: str) -> BaseException:
+    """The exception named ``kind`` (a builtin exception type; else RuntimeError)."""
+    t = getattr(builtins, kind, None)
+    if isinstance(t, type) and issubclass(t, Exception):
+        try:
+            return t(text)
+        except Exception:  # an exception type with another signature
+            pass
+    return RuntimeError(f"{kind}: {text}")
+
+
+class RecorderProcess:
+    """A :class:`~core.session.recorder.SessionRecorder` run in a child process.
+
+    ``path``, ``kind`` and ``options`` are the recorder's (``config``,
+    ``calibrations``, ``provenance``, ``title``, ``units``, ``flush_interval``,
+    ``compression``, ``chunk_bytes``, ``max_pending_bytes``, ``overwrite``,
+    ``session_uuid``); the file is created before the constructor returns, and the
+    recorder's own errors (a file that exists, a config that is not JSON-able) are
+    raised here.  ``nice``: how much lower than the caller's the child's CPU priority
+    is (the recorder has seconds of buffer, the live path milliseconds)."""
+
+    def __init__(self, path: str | os.PathLike, kind: str, *, nice: int = BACKGROUND_NICE,
+                 **options: Any):
+        from multiprocessing.connection import Connection
+
+        self.path = str(path)
+        self.kind = str(kind)
+        self._lock = threading.RLock()
+        self._seq = itertools.count(1)
+        self._error: BaseException | None = None
+        self._spec: dict[tuple[str, str], dict] = {}
+        self._closed = False
+        a, b = socket.socketpair()
+        root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+        env = dict(os.environ)
+        env["PYTHONPATH"] = os.pathsep.join([root] + [p for p in env.get(
+            "PYTHONPATH", "").split(os.pathsep) if p])
+        try:
+            self._popen = subprocess.Popen(
+                [sys.executable, "-m", "core.session.recorder_process", str(b.fileno())],
+                pass_fds=(b.fileno(),), env=env, stdin=subprocess.DEVNULL)
+        finally:
+            b.close()                   # the child's end: its death must end our recv
+        self.pid = self._popen.pid
+        if nice:
+            try:
+                os.setpriority(os.PRIO_PROCESS, self.pid,
+                               min(19, os.getpriority(os.PRIO_PROCESS, 0) + int(nice)))
+            except (AttributeError, OSError):
+                pass
+        self._conn = Connection(a.detach())
+        try:
+            self._send(("open", self.path, self.kind, dict(options)))
+            info = self._wait(0, OPEN_TIMEOUT_S)
+        except BaseException:
+            self._closed = True
+            self._conn.close()
+            self._popen.kill()
+            self._popen.wait()
+            raise
+        self.uuid = info["uuid"]
+        self.start_time = info["start_time"]
+
+    # ------------------------------------------------------------------ transport
+    def _send(self, msg) -> None:
+        try:
+            self._conn.send(msg)
+        except (OSError, EOFError) as exc:
+            raise self._died() from exc
+
+    def _died(self) -> RuntimeError:
+        try:
+            code = self._popen.wait(5.0)
+        except subprocess.TimeoutExpired:
+            code = None
+        self._closed = True
+        return RuntimeError(f"the session recorder's process ended (exit code {code}); "
+                            f"{self.path} is readable up to its last flush")
+
+    def _take(self, msg) -> Any:
+        """Handle one message from the child; the reply's (seq, value) or None."""
+        op = msg[0]
+        if op == "error":
+            if self._error is None:
+                self._error = _error(msg[1], msg[2])
+            return None
+        if op == "ok":
+            return 0, msg[1]
+        if op == "done":
+            return msg[1], msg[2]
+        if op == "failed":
+            return msg[1], _error(msg[2], msg[3])
+        raise RuntimeError(f"session recorder process: unknown message {op!r}")
+
+    def _poll(self) -> None:
+        """Take the messages that came meanwhile (errors of earlier calls)."""
+        try:
+            while self._conn.poll(0):
+                self._take(self._conn.recv())
+        except (OSError, EOFError) as exc:
+            raise self._died() from exc
+
+    def _wait(self, seq: int, timeout: float | None = None) -> Any:
+        """The value of reply ``seq`` (raised if it is an exception)."""
+        waited = 0.0
+        while True:
+            try:
+                if not self._conn.poll(0.5):
+                    waited += 0.5
+                    if self._popen.poll() is not None:
+                        raise self._died()
+                    if timeout is not None and waited >= timeout:
+                        raise TimeoutError(f"the session recorder's process did not answer "
+                                           f"in {timeout:.0f} s")
+                    continue
+                r = self._take(self._conn.recv())
+            except (OSError, EOFError) as exc:    # the socket, not the reply (raised below)
+                raise self._died() from exc
+            if r is not None and r[0] == seq:
+                if isinstance(r[1], BaseException):
+                    raise r[1]
+                return r[1]
+
+    def _raise_error(self) -> None:
+        self._poll()
+        if self._error is not None:
+            exc, self._error = self._error, None
+            raise RuntimeError(f"session flush failed: {exc}") from exc
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise RuntimeError("session recorder is closed")
+
+    # ------------------------------------------------------------------ the recorder's API
+    def add_calibration(self, name: str, record: Mapping) -> None:
+        with self._lock:
+            self._check_open()
+            self._raise_error()
+            self._send(("cal", str(name), record))
+
+    def set_statistics(self, statistics: Mapping) -> None:
+        with self._lock:
+            self._check_open()
+            self._send(("stats", statistics))
+
+    def append(self, section: str, group: str, columns: Mapping[str, Any],
+               units: Mapping[str, str] | None = None, description: str | None = None,
+               record_every: int | None = None) -> None:
+        """As :meth:`SessionRecorder.append`; the rows reach the file at the child's next
+        flush."""
+        with self._lock:
+            self._check_open()
+            self._raise_error()
+            cols = checked_columns(section, group, columns)
+            key = (section, str(group))
+            spec = self._spec.get(key)
+            if spec is None:
+                self._spec[key] = column_spec(cols)
+            else:
+                matches_spec(section, group, cols, spec)
+            self._send(("append", section, str(group), cols, units, description, record_every))
+
+    def flush(self) -> None:
+        """Write every queued row and flush the file (waits for the child)."""
+        with self._lock:
+            if self._closed:
+                return
+            seq = next(self._seq)
+            self._send(("flush", seq))
+            self._wait(seq)
+            self._raise_error()
+
+    def n_samples(self) -> dict[str, int]:
+        """Rows on disk per ``section/group`` (after a flush)."""
+        with self._lock:
+            self._check_open()
+            seq = next(self._seq)
+            self._send(("n_samples", seq))
+            return self._wait(seq)
+
+    def close(self, status: str = "success", note: str | None = None,
+              statistics: Mapping | None = None) -> None:
+        """As :meth:`SessionRecorder.close`: the queued rows, the statistics, the end
+        marker; returns when the child has closed the file and ended.  An error of an
+        earlier append that only the file could refuse is raised here (the file is
+        closed all the same)."""
+        with self._lock:
+            if self._closed:
+                return
+            seq = next(self._seq)
+            try:
+                self._send(("close", seq, status, note, statistics))
+                self._wait(seq)
+            finally:
+                self._closed = True
+                self._conn.close()
+                try:
+                    self._popen.wait(10.0)
+                except subprocess.TimeoutExpired:
+                    self._popen.kill()
+                    self._popen.wait()
+            if self._error is not None:
+                exc, self._error = self._error, None
+                raise RuntimeError(f"session flush failed: {exc}") from exc
+
+    def __enter__(self) -> "RecorderProcess":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close("success")
+        elif issubclass(exc_type, KeyboardInterrupt):
+            self.close("aborted")
+        else:
+            self.close("failed", note=f"{exc_type.__name__}: {exc}")
+
+
+# ---------------------------------------------------------------------- the child
+_ANSWERED = ("flush", "n_samples", "close")
+
+
+def serve(conn) -> int:
+    """The child's loop: open the recorder, apply the messages until ``close``; if the
+    parent's end closes first, close the file with status ``failed`` (:data:`ORPHAN_NOTE`)."""
+    from core.session.recorder import SessionRecorder
+
+    try:
+        _, path, kind, options = conn.recv()
+        # this whole process is the background; its flush thread need not be nicer still
+        rec = SessionRecorder(path, kind, background_nice=0, **options)
+    except BaseException as exc:
+        conn.send(("failed", 0, type(exc).__name__, str(exc)))
+        return 1
+    conn.send(("ok", {"uuid": rec.uuid, "start_time": rec.start_time}))
+    while True:
+        try:
+            msg = conn.recv()
+        except (EOFError, OSError):
+            rec.close("failed", note=ORPHAN_NOTE)
+            return 2
+        op = msg[0]
+        try:
+            if op == "append":
+                rec.append(*msg[1:])
+            elif op == "cal":
+                rec.add_calibration(msg[1], msg[2])
+            elif op == "stats":
+                rec.set_statistics(msg[1])
+            elif op == "flush":
+                rec.flush()
+                conn.send(("done", msg[1], None))
+            elif op == "n_samples":
+                conn.send(("done", msg[1], rec.n_samples()))
+            elif op == "close":
+                rec.close(*msg[2:])
+                conn.send(("done", msg[1], None))
+                return 0
+            else:
+                raise ValueError(f"unknown message {op!r}")
+        except Exception as exc:
+            if op in _ANSWERED:
+                conn.send(("failed", msg[1], type(exc).__name__, str(exc)))
+                if op == "close":
+                    return 1
+            else:
+                conn.send(("error", type(exc).__name__, str(exc)))
+
+
+def main(argv: list[str] | None = None) -> int:
+    import signal
+    from multiprocessing.connection import Connection
+    # Ctrl-C in a terminal reaches the whole process group: the parent decides when the
+    # recording ends (it sends "close"), a parent that dies ends the socket
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    argv = sys.argv[1:] if argv is None else argv
+    if len(argv) != 1 or not argv[0].isdigit():
+        print("usage: python -m core.session.recorder_process FD  (started by RecorderProcess)",
+              file=sys.stderr)
+        return 2
+    return serve(Connection(int(argv[0])))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
