@@ -214,7 +214,7 @@ class Recording:
         p.parent.mkdir(parents=True, exist_ok=True)
         from devices.rig_beams import session_kind
         kind, config = session_kind(acq.cfg)     # a System A rig records a "beams" session
-        self.rec = RecorderProcess(p, kind, config=config,
+        self.rec = RecorderProcess(p, kind, spare=True, config=config,
                                    title=f"posemeter gui acquisition on {acq.cfg.name}",
                                    provenance={"command": "posemeter gui",
                                                "rig_file": acq.cfg.path})

@@ -267,6 +267,9 @@ def worker_main(conn, rig, options: dict) -> None:
         w = _Worker(conn, rig, options)
         w.acq.open()
         w.send(("ready", {"pid": os.getpid(), "twin_pids": _twin_pids(w.acq)}))
+        # Record opens its file in milliseconds: the recorder's process is started now
+        from core.session.recorder_process import prespawn
+        prespawn()
     except BaseException as exc:
         try:
             conn.send(("failed", f"{type(exc).__name__}: {exc}", traceback.format_exc()))

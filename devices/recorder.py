@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import queue
 import threading
+import time
 from collections import Counter
 from typing import Any
 
@@ -34,12 +35,48 @@ from core.session.recorder import background_priority
 from devices.base import Frame, strongest_peaks
 
 _UNITS = {"width": "px", "n_peaks": "1", "strobe": "1", "image": "DN"}
+#: seconds the writer thread lets batches gather before it hands them on, merged per
+#: group: each append to a RecorderProcess is pickled into a socket (≈ 50 µs of CPU
+#: whatever its size), and 4 boards deliver 1000 batches a second (issue 13)
+GATHER_S = 0.02
+
+
+def _merged(items: list) -> list:
+    """The queued appends ``(section, group, cols, units, size, every)`` as fewer ones:
+    the batches of one group (in their order) joined into one where they have the same
+    columns of the same row shapes and kinds; others stay as they are (the recorder then
+    refuses the odd one with its own message)."""
+    out: list = []
+    open_: dict = {}                  # group → index in out of its mergeable append
+    for section, group, cols, units, _size, every in items:
+        cols = {k: np.asarray(v) for k, v in cols.items()}
+        key = (section, group, every)
+        sound = bool(cols) and all(a.ndim >= 1 for a in cols.values()) and \
+            len({len(a) for a in cols.values()}) == 1
+        j = open_.get(key)
+        if j is not None and sound:
+            prev = out[j][2]
+            if set(prev) == set(cols) and all(
+                    prev[k][-1].shape[1:] == cols[k].shape[1:]
+                    and (prev[k][-1].dtype.kind == "U") == (cols[k].dtype.kind == "U")
+                    for k in cols):
+                for k in cols:
+                    prev[k].append(cols[k])
+                continue
+        if sound:
+            open_[key] = len(out)
+        else:
+            open_.pop(key, None)          # the odd one alone, and nothing joins it
+        out.append((section, group, {k: [a] for k, a in cols.items()}, units, every))
+    return [(s, g, {k: a[0] if len(a) == 1 else np.concatenate(a) for k, a in c.items()}, u, e)
+            for s, g, c, u, e in out]
 
 
 class SessionSink:
     def __init__(self, recorder: Any, image_every: int = 1, line_every: int = 1,
-                 max_bytes: int = 1 << 29):
+                 max_bytes: int = 1 << 29, gather_s: float = GATHER_S):
         self.rec = recorder
+        self.gather_s = float(gather_s)
         self.image_every = max(1, int(image_every))
         self.line_every = max(1, int(line_every))
         self.rows: dict[str, int] = {}
@@ -68,22 +105,32 @@ class SessionSink:
     def _write_loop(self) -> None:
         background_priority()                 # the live path first; this one has a queue
         while True:
-            item = self._q.get()
-            if item is None:
-                return
-            section, group, cols, units, size, every = item
+            items = [self._q.get()]
+            if items[0] is not None and self.gather_s > 0:
+                time.sleep(self.gather_s)     # let batches gather: one append per group
+            while True:
+                try:
+                    items.append(self._q.get_nowait())
+                except queue.Empty:
+                    break
+            stop = any(it is None for it in items)
+            items = [it for it in items if it is not None]
             with self._lock:
-                self._bytes -= size
-            try:
-                if every is not None and every > 1:
-                    self.rec.append(section, group, cols, units=units, record_every=every)
-                else:
-                    self.rec.append(section, group, cols, units=units)
-                key = f"{section}/{group}"
-                self.rows[key] = self.rows.get(key, 0) + len(next(iter(cols.values())))
-            except Exception as exc:  # the file is broken: keep draining, report at close
-                self.error = exc
-                self.stats["failed_rows"] += len(next(iter(cols.values())))
+                self._bytes -= sum(it[4] for it in items)
+            for section, group, cols, units, every in _merged(items):
+                n = len(next(iter(cols.values())))
+                try:
+                    if every is not None and every > 1:
+                        self.rec.append(section, group, cols, units=units, record_every=every)
+                    else:
+                        self.rec.append(section, group, cols, units=units)
+                    key = f"{section}/{group}"
+                    self.rows[key] = self.rows.get(key, 0) + n
+                except Exception as exc:  # the file is broken: keep draining, report at close
+                    self.error = exc
+                    self.stats["failed_rows"] += n
+            if stop:
+                return
 
     def close(self) -> None:
         self._q.put(None)

@@ -119,3 +119,19 @@ def test_the_file_is_closed_when_the_acquiring_process_dies(tmp_path):
         assert f["entry/end/message"].asstr()[()] == ORPHAN_NOTE
     # every row it had received, the raw lines' partial chunk included
     assert s.n_samples == {"streams/line_a": 300, "results/pose": 7}
+
+
+def test_a_spare_process_is_taken_and_the_next_one_started(tmp_path):
+    import core.session.recorder_process as rp
+
+    rp.prespawn()
+    first = rp._spare.popen
+    rec = RecorderProcess(tmp_path / "a.h5", "toy", spare=True)
+    assert rec.pid == first.pid                          # the spare, not a new child
+    nxt = rp._spare.popen
+    assert nxt.pid != first.pid and nxt.poll() is None   # the next one waits already
+    rec.append("results", "pose", {"t": np.arange(3.0), "X": np.zeros(3)})
+    rec.close()
+    assert read_session(tmp_path / "a.h5").n_samples == {"results/pose": 3}
+    rp.discard_spare()                                   # an unused spare ends cleanly
+    assert nxt.wait(10) == 0 and rp._spare is None

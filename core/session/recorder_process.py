@@ -26,6 +26,11 @@ either.  Differences:
   ``RuntimeError``; the file is readable up to its last flush, as after a kill of the
   in-process recorder.
 
+Starting the child costs ≈ 0.3 s (its interpreter imports numpy and h5py), which a
+GUI's Record button must not wait for: :func:`prespawn` starts a spare child ahead,
+``RecorderProcess(..., spare=True)`` takes it (its file is then open in milliseconds)
+and starts the next one.
+
 The child is ``python -m core.session.recorder_process FD`` (a bundle's executable runs
 ``-m`` of its own modules the same way), one end of a socket pair as a
 ``multiprocessing.connection.Connection``; not ``multiprocessing.Process``, whose spawn
@@ -70,6 +75,82 @@ def _error(kind: str, text: str) -> BaseException:
     return RuntimeError(f"{kind}: {text}")
 
 
+class _Child:
+    """A started ``python -m core.session.recorder_process FD`` not yet told its file."""
+
+    def __init__(self, nice: int):
+        from multiprocessing.connection import Connection
+
+        a, b = socket.socketpair()
+        root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+        env = dict(os.environ)
+        env["PYTHONPATH"] = os.pathsep.join([root] + [p for p in env.get(
+            "PYTHONPATH", "").split(os.pathsep) if p])
+        try:
+            self.popen = subprocess.Popen(
+                [sys.executable, "-m", "core.session.recorder_process", str(b.fileno())],
+                pass_fds=(b.fileno(),), env=env, stdin=subprocess.DEVNULL)
+        finally:
+            b.close()                   # the child's end: its death must end our recv
+        self.nice = int(nice)
+        if nice:
+            try:
+                os.setpriority(os.PRIO_PROCESS, self.popen.pid,
+                               min(19, os.getpriority(os.PRIO_PROCESS, 0) + int(nice)))
+            except (AttributeError, OSError):
+                pass
+        self.conn = Connection(a.detach())
+
+    def alive(self) -> bool:
+        return self.popen.poll() is None
+
+    def discard(self) -> None:
+        self.conn.close()               # an idle child ends when its socket does
+        try:
+            self.popen.wait(5.0)
+        except subprocess.TimeoutExpired:
+            self.popen.kill()
+            self.popen.wait()
+
+
+_spare_lock = threading.Lock()
+_spare: _Child | None = None
+
+
+def prespawn(nice: int = BACKGROUND_NICE) -> None:
+    """Have a spare recorder process started (unless one waits already), so that the next
+    ``RecorderProcess(..., spare=True)`` only opens its file: the child's interpreter
+    start-up (≈ 0.3 s of importing numpy and h5py) happens before Record, not on it.
+    A spare whose parent ends ends too."""
+    global _spare
+    with _spare_lock:
+        if _spare is not None and _spare.alive() and _spare.nice == int(nice):
+            return
+        old, _spare = _spare, _Child(nice)
+    if old is not None:
+        old.discard()
+
+
+def discard_spare() -> None:
+    """End the spare recorder process, if any."""
+    global _spare
+    with _spare_lock:
+        old, _spare = _spare, None
+    if old is not None:
+        old.discard()
+
+
+def _take_spare(nice: int) -> _Child:
+    global _spare
+    with _spare_lock:
+        c, _spare = _spare, None
+    if c is not None and c.alive() and c.nice == int(nice):
+        return c
+    if c is not None:
+        c.discard()
+    return _Child(nice)
+
+
 class RecorderProcess:
     """A :class:`~core.session.recorder.SessionRecorder` run in a child process.
 
@@ -79,12 +160,12 @@ class RecorderProcess:
     ``session_uuid``); the file is created before the constructor returns, and the
     recorder's own errors (a file that exists, a config that is not JSON-able) are
     raised here.  ``nice``: how much lower than the caller's the child's CPU priority
-    is (the recorder has seconds of buffer, the live path milliseconds)."""
+    is (the recorder has seconds of buffer, the live path milliseconds).  ``spare``: take
+    the child started by :func:`prespawn` (if there is one) and start the next one; the
+    file is then open in milliseconds, not after the child's interpreter start-up."""
 
     def __init__(self, path: str | os.PathLike, kind: str, *, nice: int = BACKGROUND_NICE,
-                 **options: Any):
-        from multiprocessing.connection import Connection
-
+                 spare: bool = False, **options: Any):
         self.path = str(path)
         self.kind = str(kind)
         self._lock = threading.RLock()
@@ -92,25 +173,9 @@ class RecorderProcess:
         self._error: BaseException | None = None
         self._spec: dict[tuple[str, str], dict] = {}
         self._closed = False
-        a, b = socket.socketpair()
-        root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-        env = dict(os.environ)
-        env["PYTHONPATH"] = os.pathsep.join([root] + [p for p in env.get(
-            "PYTHONPATH", "").split(os.pathsep) if p])
-        try:
-            self._popen = subprocess.Popen(
-                [sys.executable, "-m", "core.session.recorder_process", str(b.fileno())],
-                pass_fds=(b.fileno(),), env=env, stdin=subprocess.DEVNULL)
-        finally:
-            b.close()                   # the child's end: its death must end our recv
+        child = _take_spare(nice) if spare else _Child(nice)
+        self._popen, self._conn = child.popen, child.conn
         self.pid = self._popen.pid
-        if nice:
-            try:
-                os.setpriority(os.PRIO_PROCESS, self.pid,
-                               min(19, os.getpriority(os.PRIO_PROCESS, 0) + int(nice)))
-            except (AttributeError, OSError):
-                pass
-        self._conn = Connection(a.detach())
         try:
             self._send(("open", self.path, self.kind, dict(options)))
             info = self._wait(0, OPEN_TIMEOUT_S)
@@ -120,6 +185,9 @@ class RecorderProcess:
             self._popen.kill()
             self._popen.wait()
             raise
+        finally:
+            if spare:
+                prespawn(nice)                # the next recording's, started now
         self.uuid = info["uuid"]
         self.start_time = info["start_time"]
 
@@ -287,7 +355,11 @@ def serve(conn) -> int:
     from core.session.recorder import SessionRecorder
 
     try:
-        _, path, kind, options = conn.recv()
+        first = conn.recv()
+    except (EOFError, OSError):
+        return 0                          # a spare whose parent ended without using it
+    try:
+        _, path, kind, options = first
         # this whole process is the background; its flush thread need not be nicer still
         rec = SessionRecorder(path, kind, background_nice=0, **options)
     except BaseException as exc:
