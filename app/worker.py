@@ -66,6 +66,13 @@ SEND_GAP_S = 0.002      # ... and at the soonest after the last batch
 #: what the sender sends as soon as it is posted (the dashboards' samples), not at the
 #: next period: the period's wait was ≈ 5 ms of the live path's median latency
 URGENT_KINDS = frozenset({"sample", "beams"})
+#: the worker process (and the simulated twins it starts) run this much nicer than the
+#: GUI: on a 2-core machine loaded to ~80 %, the GUI thread's paints were sometimes not
+#: scheduled for 50-70 ms (a GUI-thread stall); at +2 the GUI gets the CPU first when both
+#: want it, the worker's results wait in their queue a little instead.  Recording the
+#: default rig, 60 s: stalls 1 (58 ms) and p99 147-155 ms at 0; stalls 0 (longest 22-29
+#: ms) and p99 130-153 ms at +2 (issue 13)
+WORKER_NICE = 2
 #: seconds a dead worker's recording writer is given to close the file (its last rows,
 #: the statistics, the end marker) before the window reports the fault
 RECORDER_CLOSE_S = 10.0
@@ -259,6 +266,10 @@ class _Worker:
 
 def worker_main(conn, rig, options: dict) -> None:
     """The worker process: build the acquisition, say ``ready``, serve calls."""
+    try:
+        os.nice(WORKER_NICE)          # the view first (see WORKER_NICE); the twins inherit it
+    except (AttributeError, OSError):
+        pass
     profile = options.get("profile")
     if profile:
         from app import profiling

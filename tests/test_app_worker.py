@@ -56,6 +56,17 @@ def test_worker_starts_streams_and_stops_on_close(qtbot):
     qtbot.waitUntil(lambda: w.acq.stats().get("1L", {}).get("delivered", 0) > 1000,
                     timeout=10000)
     pid = w.acq.pid
+    # the view first: the worker and the twins it started run nicer than the GUI; the
+    # recording's spare writer nicer still
+    from app.worker import WORKER_NICE
+    from core.session.recorder_process import BACKGROUND_NICE
+    gui = os.getpriority(os.PRIO_PROCESS, 0)
+    assert os.getpriority(os.PRIO_PROCESS, pid) == gui + WORKER_NICE
+    assert all(os.getpriority(os.PRIO_PROCESS, p) == gui + WORKER_NICE
+               for p in w.acq.twin_pids) and w.acq.twin_pids
+    kids = [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    assert gui + WORKER_NICE + BACKGROUND_NICE in [os.getpriority(os.PRIO_PROCESS, k)
+                                                  for k in kids]
     t0 = time.monotonic()
     w.close()
     took = time.monotonic() - t0
