@@ -1,11 +1,19 @@
-"""The one adaptor between worker threads and the GUI thread: callbacks → queued Qt signals.
+"""The one adaptor between worker threads and the GUI thread: callbacks → GUI-thread handlers.
 
 The acquisition engine calls its subscribers on its dispatch thread, the
 measurement pipelines call back on their own threads, calibration workers on a
 thread pool.  None of them may touch a widget (PITFALLS.md, Qt threads).  They
 call :meth:`Bridge.post` (or a callable from :meth:`Bridge.callback`) instead;
-the bridge emits one Qt signal with ``Qt.QueuedConnection``, so the handler runs
-later on the GUI thread, in the order of posting.
+the handler runs later on the GUI thread, in the order of posting.
+
+How a payload crosses: ``post`` appends it to a deque (under a Python lock) and, when
+the deque was empty, writes one byte to a socket pair; a ``QSocketNotifier`` on the
+other end wakes the GUI thread, which takes the deque's contents and calls the handlers
+(at most ``DRAIN_S`` per turn of the event loop, then it wakes itself for the rest).
+A posting thread therefore never calls into Qt.  It used to emit a queued Qt signal
+with Python payloads, so Qt's own locks were taken by threads that also need the GIL,
+and the GUI thread, deleting Qt objects (its garbage collector), took them too while
+holding the GIL: the suite hung now and then with every thread waiting (issue 13).
 
 Two delivery policies, chosen per post:
 
@@ -26,19 +34,21 @@ delivery: payloads posted or still queued after it are counted
 
 from __future__ import annotations
 
+import socket
 import threading
-from collections import Counter
+import time
+from collections import Counter, deque
 from typing import Any, Callable
 
-from PySide6.QtCore import QObject, Qt, Signal, Slot
+from PySide6.QtCore import QObject, QSocketNotifier
 
 _LATEST = object()      # marker: the payload waits in the bridge's latest-slot
+#: seconds of handlers per turn of the GUI thread's event loop; the rest waits one turn
+DRAIN_S = 0.008
 
 
 class Bridge(QObject):
     """Thread-safe ``post(kind, payload)`` → handlers ``fn(payload)`` on the GUI thread."""
-
-    _carry = Signal(str, object, object)     # kind, key, payload (or the latest-slot marker)
 
     def __init__(self, parent: QObject | None = None):
         super().__init__(parent)
@@ -47,7 +57,13 @@ class Bridge(QObject):
         self._handlers: dict[str, list[tuple[int, Callable[[Any], None]]]] = {}
         self._closed = False
         self.stats: Counter[str] = Counter()
-        self._carry.connect(self._deliver, Qt.QueuedConnection)
+        self._queue: deque = deque()       # (kind, key, payload or the latest-slot marker)
+        self._armed = False                # a wake-up byte is on its way
+        self._rx, self._tx = socket.socketpair()
+        self._rx.setblocking(False)
+        self._tx.setblocking(False)
+        self._notifier = QSocketNotifier(self._rx.fileno(), QSocketNotifier.Read, self)
+        self._notifier.activated.connect(self._drain)
 
     # ------------------------------------------------------------------ any thread
     def post(self, kind: str, payload: Any, key: Any = None, latest: bool = False) -> None:
@@ -65,7 +81,17 @@ class Bridge(QObject):
                     return
                 self._latest[slot] = payload
                 payload = _LATEST
-        self._carry.emit(kind, key, payload)
+            self._queue.append((kind, key, payload))
+            wake = not self._armed
+            self._armed = True
+        if wake:
+            self._wake()
+
+    def _wake(self) -> None:
+        try:
+            self._tx.send(b"\0")
+        except (BlockingIOError, OSError):      # full (a wake-up is pending) or closed
+            pass
 
     def callback(self, kind: str, key: Any = None, latest: bool = False) -> Callable[[Any], None]:
         """A plain function ``fn(payload)`` that posts to ``kind`` (for subscriber lists)."""
@@ -103,7 +129,27 @@ class Bridge(QObject):
         for kind, lst in self._handlers.items():
             self._handlers[kind] = [(t, f) for t, f in lst if t != tag]
 
-    @Slot(str, object, object)
+    def _drain(self, *_args) -> None:
+        """GUI thread: deliver what was posted (in order), for at most ``DRAIN_S``."""
+        try:
+            while self._rx.recv(4096):
+                pass
+        except (BlockingIOError, OSError):
+            pass
+        with self._lock:
+            items = list(self._queue)
+            self._queue.clear()
+            self._armed = False
+        end = time.perf_counter() + DRAIN_S
+        for i, (kind, key, payload) in enumerate(items):
+            if i and time.perf_counter() > end:
+                with self._lock:               # the rest next turn, still first in line
+                    self._queue.extendleft(reversed(items[i:]))
+                    self._armed = True
+                self._wake()
+                return
+            self._deliver(kind, key, payload)
+
     def _deliver(self, kind: str, key: Any, payload: Any) -> None:
         with self._lock:
             if self._closed:

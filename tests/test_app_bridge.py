@@ -81,3 +81,31 @@ def test_handler_error_does_not_stop_others(qtbot):
     b.post("x", 7)
     qtbot.waitUntil(lambda: got == [7], timeout=2000)
     assert b.stats["handler_errors"] == 1
+
+
+def test_a_backlog_is_delivered_in_turns_in_order_and_posting_never_calls_qt(qtbot,
+                                                                            monkeypatch):
+    import time
+
+    from PySide6.QtCore import QTimer
+
+    import app.qtbridge as qb
+
+    b = Bridge()
+    got, turns = [], []
+    b.on("r", lambda p: (got.append(p), time.sleep(0.002)))
+    # a posting thread only touches Python objects and a socket: Qt's signal machinery,
+    # whose locks the GUI thread also takes while it deletes objects, is not used at all
+    assert not hasattr(Bridge, "_carry")
+    ticker = QTimer()
+    ticker.timeout.connect(lambda: turns.append(len(got)))
+    ticker.start(0)
+    t = threading.Thread(target=lambda: [b.post("r", j) for j in range(300)])
+    t.start()
+    t.join()
+    qtbot.waitUntil(lambda: len(got) == 300, timeout=10000)
+    ticker.stop()
+    assert got == list(range(300))
+    # ~2 ms handlers, DRAIN_S 8 ms a turn: the event loop turned in between (timers ran)
+    steps = [b - a for a, b in zip(turns, turns[1:]) if b > a]
+    assert steps and max(steps) <= qb.DRAIN_S / 0.002 + 2, max(steps)
