@@ -135,3 +135,15 @@ def test_a_spare_process_is_taken_and_the_next_one_started(tmp_path):
     assert read_session(tmp_path / "a.h5").n_samples == {"results/pose": 3}
     rp.discard_spare()                                   # an unused spare ends cleanly
     assert nxt.wait(10) == 0 and rp._spare is None
+
+
+def test_with_block_closes_with_the_status_of_how_it_ended(tmp_path):
+    with RecorderProcess(tmp_path / "ok.h5", "toy") as rec:
+        rec.append("results", "pose", {"t": np.arange(2.0), "X": np.zeros(2)})
+    with pytest.raises(ZeroDivisionError):
+        with RecorderProcess(tmp_path / "bad.h5", "toy") as rec:
+            rec.append("results", "pose", {"t": np.arange(2.0), "X": np.zeros(2)})
+            1 / 0
+    assert read_session(tmp_path / "ok.h5").status == "success"
+    bad = read_session(tmp_path / "bad.h5")
+    assert bad.status == "failed" and bad.n_samples == {"results/pose": 2}

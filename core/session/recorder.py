@@ -132,7 +132,24 @@ def _write_chunks(ds: h5py.Dataset, start: int, rows: np.ndarray, chunk_rows: in
                                  deflate_shuffled(np.asarray(part, dtype=ds.dtype)))
 
 
-class SessionRecorder:
+class ClosesWithStatus:
+    """``with`` for a recorder (this one, or its process): the block's end closes the
+    session ``success``, Ctrl-C ``aborted``, any other exception ``failed`` with it as
+    the note."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close("success")
+        elif issubclass(exc_type, KeyboardInterrupt):
+            self.close("aborted")
+        else:
+            self.close("failed", note=f"{exc_type.__name__}: {exc}")
+
+
+class SessionRecorder(ClosesWithStatus):
     """Write one session file while it is being measured.
 
     >>> rec = SessionRecorder("run.h5", "far", config=rig, calibrations={"rig": rig_json})
@@ -494,14 +511,3 @@ class SessionRecorder:
         res, ures = load("results")
         ref, uref = load("reference")
         return compute_statistics(res, ref, {**ures, **uref})
-
-    def __enter__(self) -> "SessionRecorder":
-        return self
-
-    def __exit__(self, exc_type, exc, tb) -> None:
-        if exc_type is None:
-            self.close("success")
-        elif issubclass(exc_type, KeyboardInterrupt):
-            self.close("aborted")
-        else:
-            self.close("failed", note=f"{exc_type.__name__}: {exc}")

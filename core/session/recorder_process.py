@@ -55,7 +55,13 @@ import sys
 import threading
 from typing import Any, Mapping
 
-from core.session.recorder import BACKGROUND_NICE, checked_columns, column_spec, matches_spec
+from core.session.recorder import (
+    BACKGROUND_NICE,
+    ClosesWithStatus,
+    checked_columns,
+    column_spec,
+    matches_spec,
+)
 
 #: the note of a session whose acquiring process ended without closing it
 ORPHAN_NOTE = ("the acquiring process ended without closing the recording; the recorder's "
@@ -151,7 +157,7 @@ def _take_spare(nice: int) -> _Child:
     return _Child(nice)
 
 
-class RecorderProcess:
+class RecorderProcess(ClosesWithStatus):
     """A :class:`~core.session.recorder.SessionRecorder` run in a child process.
 
     ``path``, ``kind`` and ``options`` are the recorder's (``config``,
@@ -332,17 +338,6 @@ class RecorderProcess:
             if self._error is not None:
                 exc, self._error = self._error, None
                 raise RuntimeError(f"session flush failed: {exc}") from exc
-
-    def __enter__(self) -> "RecorderProcess":
-        return self
-
-    def __exit__(self, exc_type, exc, tb) -> None:
-        if exc_type is None:
-            self.close("success")
-        elif issubclass(exc_type, KeyboardInterrupt):
-            self.close("aborted")
-        else:
-            self.close("failed", note=f"{exc_type.__name__}: {exc}")
 
 
 # ---------------------------------------------------------------------- the child
