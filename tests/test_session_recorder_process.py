@@ -143,7 +143,7 @@ def test_with_block_closes_with_the_status_of_how_it_ended(tmp_path):
     with pytest.raises(ZeroDivisionError):
         with RecorderProcess(tmp_path / "bad.h5", "toy") as rec:
             rec.append("results", "pose", {"t": np.arange(2.0), "X": np.zeros(2)})
-            1 / 0
+            raise ZeroDivisionError("a failure inside the block")
     assert read_session(tmp_path / "ok.h5").status == "success"
     bad = read_session(tmp_path / "bad.h5")
     assert bad.status == "failed" and bad.n_samples == {"results/pose": 2}
