@@ -326,7 +326,7 @@ class SessionRecorder(ClosesWithStatus):
             sec.attrs["NX_class"] = "NXcollection"
         g = sec.create_group(group, track_order=True)
         g.attrs["NX_class"] = "NXdata"
-        spec = {}
+        spec = column_spec({n: cols[n] for n in order})   # the axis first
         # Wide numeric rows (raw lines, images) are compressed and checksummed; to survive a
         # kill such a chunk is written once, whole (see _write_pending), so all wide
         # datasets of a group share one chunk length.  Narrow per-sample columns carry no
@@ -366,7 +366,6 @@ class SessionRecorder(ClosesWithStatus):
             ds = g.create_dataset(name, shape=(0,) + tail, maxshape=(None,) + tail,
                                   chunks=(rows,) + tail, dtype=dtype, **kw)
             ds.attrs["units"] = u
-            spec[name] = ("str" if is_str else "num", tail)
         self._hold[(section, group)] = wide_rows if wide else 0
         self._direct[(section, group)] = direct
         numeric = [n for n in order[1:] if spec[n][0] == "num"]
