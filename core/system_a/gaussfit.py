@@ -24,6 +24,7 @@ image, on a known feature mark) are left out of the sum of squares.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,30 +33,45 @@ import numpy as np
 PARAMS = ("x0", "y0", "A", "a", "b", "c", "b0", "bx", "by")
 
 
+@functools.lru_cache(maxsize=64)
 def _grid(h: int, w: int):
+    """Pixel offsets ``X``, ``Y`` (h·w,) of an h × w window from its centre and the
+    rows ``(1, X, Y)`` (3, h·w) of the background plane's derivatives (read-only)."""
     y, x = np.mgrid[:h, :w]
-    return (x - (w - 1) / 2).ravel().astype(float), (y - (h - 1) / 2).ravel().astype(float)
+    X = (x - (w - 1) / 2).ravel().astype(float)
+    Y = (y - (h - 1) / 2).ravel().astype(float)
+    C = np.stack([np.ones_like(X), X, Y])
+    for a in (X, Y, C):
+        a.flags.writeable = False
+    return X, Y, C
 
 
 def _model(p, X, Y, jac: bool = True):
+    """Model ``m`` (S, P) at parameters ``p`` (S, 9) and, with ``jac``, its derivatives
+    with respect to the Gaussian's six parameters ``x0 … c``, as rows ``(S, 6, P)``
+    (those with respect to ``b0, bx, by`` are the constant rows ``1, X, Y``)."""
     dx = X[None] - p[:, 0:1]
     dy = Y[None] - p[:, 1:2]
     a, b, c = p[:, 3:4], p[:, 4:5], p[:, 5:6]
-    g = np.exp(-0.5 * (a * dx * dx + 2 * b * dx * dy + c * dy * dy))
+    ex = a * dx + b * dy                           # (Σ⁻¹ d)ₓ
+    ey = b * dx + c * dy                           # (Σ⁻¹ d)ᵧ
+    g = np.exp(-0.5 * (dx * ex + dy * ey))
     Ag = p[:, 2:3] * g
     m = p[:, 6:7] + p[:, 7:8] * X[None] + p[:, 8:9] * Y[None] + Ag
     if not jac:
         return m, None
-    J = np.empty(m.shape + (9,))
-    J[..., 0] = Ag * (a * dx + b * dy)
-    J[..., 1] = Ag * (b * dx + c * dy)
-    J[..., 2] = g
-    J[..., 3] = -0.5 * Ag * dx * dx
-    J[..., 4] = -Ag * dx * dy
-    J[..., 5] = -0.5 * Ag * dy * dy
-    J[..., 6] = 1.0
-    J[..., 7] = X[None]
-    J[..., 8] = Y[None]
+    J = np.empty((len(p), 6, X.size))
+    np.multiply(Ag, ex, out=J[:, 0])
+    np.multiply(Ag, ey, out=J[:, 1])
+    J[:, 2] = g
+    Agdx = Ag * dx
+    np.multiply(Agdx, dx, out=J[:, 3])
+    J[:, 3] *= -0.5
+    np.multiply(Agdx, dy, out=J[:, 4])
+    J[:, 4] *= -1.0
+    Agdy = Ag * dy
+    np.multiply(Agdy, dy, out=J[:, 5])
+    J[:, 5] *= -0.5
     return m, J
 
 
@@ -69,9 +85,13 @@ def fit_batch(z, w, p0, iterations: int = 5):
     starts ``p0`` (S, 9) (order :data:`PARAMS`, centre offsets relative to the window
     centre).  Returns ``(p, rms, ok)``: parameters (S, 9), weighted RMS residual (S,)
     and a flag that the fit is a proper Gaussian (positive-definite ``Σ⁻¹``, finite).
+
+    Each iteration is a Levenberg–Marquardt step on the normal equations
+    ``(JᵀWJ + λ diag(JᵀWJ)) δ = JᵀW r``; the plane's three columns of ``J`` are the
+    constant ``1, X, Y``, so their block of ``JᵀWJ`` is formed once per fit.
     """
     S, h, wd = z.shape
-    X, Y = _grid(h, wd)
+    X, Y, C = _grid(h, wd)
     zf = z.reshape(S, -1).astype(float)
     wf = w.reshape(S, -1).astype(float)
     p = np.array(p0, float, copy=True)
@@ -80,22 +100,37 @@ def fit_batch(z, w, p0, iterations: int = 5):
     cost = ((wf * r) * r).sum(1)
     lam = np.full(S, 1e-3)
     eye = np.eye(9)
-    for _ in range(iterations):
-        JW = J * wf[..., None]
-        JWt = JW.transpose(0, 2, 1)
-        Hm = JWt @ J
-        g = (JWt @ r[..., None])[..., 0]
-        D = Hm * eye
+    H = np.empty((S, 9, 9))
+    H[:, 6:, 6:] = (wf[:, None, :] * C[None]) @ C.T       # the plane's block: fixed
+    gr = np.empty((S, 9))
+    for it in range(iterations):
+        JW = J * wf[:, None, :]
+        H[:, :6, :6] = JW @ J.transpose(0, 2, 1)
+        H[:, :6, 6:] = JW @ C.T
+        H[:, 6:, :6] = H[:, :6, 6:].transpose(0, 2, 1)
+        wr = wf * r
+        gr[:, :6] = (J @ wr[..., None])[..., 0]
+        gr[:, 6:] = wr @ C.T
+        D = H * eye
         try:
-            step = np.linalg.solve(Hm + lam[:, None, None] * D + 1e-12 * eye, g[..., None])[..., 0]
+            step = np.linalg.solve(H + lam[:, None, None] * D + 1e-12 * eye,
+                                   gr[..., None])[..., 0]
         except np.linalg.LinAlgError:
             break
         pn = p + step
-        mn, Jn = _model(pn, X, Y)
+        last = it == iterations - 1                    # no Jacobian needed after the last
+        mn, Jn = _model(pn, X, Y, jac=not last)
         rn = zf - mn
         cn = ((wf * rn) * rn).sum(1)
         better = (cn < cost) & _valid(pn)
-        p[better], J[better], r[better], cost[better] = pn[better], Jn[better], rn[better], cn[better]
+        if better.all():
+            p, r, cost = pn, rn, cn
+            if not last:
+                J = Jn
+        else:
+            p[better], r[better], cost[better] = pn[better], rn[better], cn[better]
+            if not last:
+                J[better] = Jn[better]
         lam = np.where(better, lam * 0.2, lam * 10.0)
     n = np.maximum(wf.sum(1) - 9, 1)
     return p, np.sqrt(cost / n), _valid(p)
@@ -130,7 +165,7 @@ def reference_fit(z, w, start) -> np.ndarray:
     from scipy.optimize import least_squares
 
     h, wd = z.shape
-    X, Y = _grid(h, wd)
+    X, Y, _ = _grid(h, wd)
     keep = w.ravel() > 0
     X, Y, zz = X[keep], Y[keep], z.ravel()[keep].astype(float)
 
@@ -242,7 +277,7 @@ def fit_mark(img, u: float, v: float, search: int = 6, reject_k: float = 4.0,
         b0 = float(np.median(border))
         p = np.array([[0.0, 0.0, max(A0, 1.0), 1 / s ** 2, 0.0, 1 / s ** 2, b0, 0.0, 0.0]]) \
             if p is None else p
-        X, Y = _grid(2 * h + 1, 2 * h + 1)
+        X, Y, _ = _grid(2 * h + 1, 2 * h + 1)
         zz = zf.astype(float).ravel()
         rejected = np.zeros(zz.size, bool)
         for k in range(rounds + 1):
