@@ -45,7 +45,16 @@ def run() -> str:
         buf = np.empty_like(frames[0])
         t_render = _cpu(lambda r=r, tr=tr, buf=buf: [
             r.render(i, tr.uv[i], tr.cov[i], tr.peak[i], out=buf) for i in range(n)]) / n
-        render_rows.append((bits, t_render))
+        # as the twin renders: into a ring of 8 slots (a multiple of the 8-frame bank), only
+        # the spots' rectangles of the frame a slot held restored from the bank
+        ring = np.empty((8,) + frames.shape[1:], frames.dtype)
+
+        def into_ring(r=r, tr=tr, ring=ring):
+            held = {}
+            for i in range(n):
+                r.render(i, tr.uv[i], tr.cov[i], tr.peak[i], out=ring[i % 8], held=held.get(i % 8))
+                held[i % 8] = r.drawn
+        render_rows.append((bits, t_render, _cpu(into_ring) / n))
 
         def tracker(tr=tr, frames=frames):
             T = SpotTracker({s: tr.uv[0, j] for j, s in enumerate(tr.spots)})
@@ -107,11 +116,13 @@ def run() -> str:
     rows += [f"Aim ≥ 250 frames/s per camera once found, {b}-bit: "
              f"{'met' if fps >= 250 else 'NOT met'} ({fps:,.0f}/s)." for b, fps in aims]
     rows.append("\n### Wall renderer (the wall-camera twins)\n")
-    rows.append("| bits | ms per 1280×1024 frame (copy of a noise-bank frame + 2 spot patches) | "
-                "frame pairs/s (two cameras) |")
-    rows.append("|---|---:|---:|")
-    for b, t in render_rows:
-        rows.append(f"| {b} | {1e3 * t:.2f} | {1 / (2 * t):,.0f} |")
+    rows.append("| bits | ms per 1280×1024 frame: copy of a noise-bank frame + 2 spot patches | "
+                "frame pairs/s | ms per frame into a reused ring slot (the twin: only the "
+                "last spots restored) | frame pairs/s | vs the copy |")
+    rows.append("|---|---:|---:|---:|---:|---:|")
+    for b, t, th in render_rows:
+        rows.append(f"| {b} | {1e3 * t:.2f} | {1 / (2 * t):,.0f} | {1e3 * th:.3f} | "
+                    f"{1 / (2 * th):,.0f} | {t / th:.1f}× |")
     rows.append(f"\nMachine load average (1 min) {load0:.1f} at the start, "
                 f"{os.getloadavg()[0]:.1f} at the end ({os.cpu_count()} cores shared with other "
                 "jobs: CPU times rise with the load through shared caches).")

@@ -81,12 +81,15 @@ class BeamsScene:
     def spots_uv(self, name: str, t) -> np.ndarray:
         return self.walls[name].camera.project(self._plane(name, self.attitude(t)))
 
-    def spots(self, name: str, t: float, beam_sigma_mm=(10.0, 6.5)):
-        """The two spots of wall ``name`` at host time ``t`` as the renderer draws them
-        (:func:`core.system_a.render.beam_spots`): ``uv`` (2, 2) px, image covariance
-        ``cov`` (2, 2, 2) px² (the elliptical beam cross-section projected obliquely onto
-        the wall and through the true camera), and the relative peak (2,) — the beam's
-        power is fixed, so the peak scales with 1 / the spot's area, 1 at the start attitude."""
+    def spots(self, name: str, t, beam_sigma_mm=(10.0, 6.5)):
+        """The two spots of wall ``name`` at host time(s) ``t`` (scalar or array of shape
+        ``T``) as the renderer draws them (:func:`core.system_a.render.beam_spots`):
+        ``uv`` (T…, 2, 2) px, image covariance ``cov`` (T…, 2, 2, 2) px² (the elliptical
+        beam cross-section projected obliquely onto the wall and through the true
+        camera), and the relative peak (T…, 2) — the beam's power is fixed, so the peak
+        scales with 1 / the spot's area, 1 at the start attitude.  One call for many
+        instants costs about what one instant does (a twin computes its next frames'
+        spots at once)."""
         area0 = self._area0.get(name) if hasattr(self, "_area0") else None
         if area0 is None:
             self._area0 = getattr(self, "_area0", {})
@@ -95,14 +98,20 @@ class BeamsScene:
         uv, cov = self._spots(name, t, beam_sigma_mm)
         return uv, cov, area0 / np.sqrt(np.linalg.det(cov))
 
-    def _spots(self, name: str, t: float, beam_sigma_mm):
+    def _spots(self, name: str, t, beam_sigma_mm):
         from core.system_a.render import spot_covariance
         w = self.walls[name]
-        R = self.attitude(float(t))
-        xy = self._plane(name, R)                                       # (2 spots, 2)
-        cov = spot_covariance(w.camera, w.R_pw, xy, np.stack([R.T, R.T]), self.body,
-                              beam_sigma_mm)
-        return w.camera.project(xy), cov
+        R = self.attitude(np.asarray(t, float))                         # (T…, 3, 3)
+        xy = self._plane(name, R)                                       # (T…, 2 spots, 2)
+        lead = xy.shape[:-2]
+        n = int(np.prod(lead, dtype=int))
+        Cwm = np.broadcast_to(np.swapaxes(R, -1, -2).reshape(n, 1, 3, 3), (n, 2, 3, 3))
+        body = np.broadcast_to(np.asarray(self.body, float), (n, 2, 3))
+        xyf = xy.reshape(2 * n, 2)
+        cov = spot_covariance(w.camera, w.R_pw, xyf, Cwm.reshape(2 * n, 3, 3),
+                              body.reshape(2 * n, 3), beam_sigma_mm)
+        return (w.camera.project(xyf).reshape(lead + (2, 2)),
+                cov.reshape(lead + (2, 2, 2)))
 
     def feature_uv(self, name: str) -> np.ndarray:
         """The nine feature marks' true pixels on that wall's camera."""

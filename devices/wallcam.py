@@ -10,8 +10,10 @@ the camera's real size and rate.
 Rendering is cheap and is the core's (:func:`wall_renderer`,
 :class:`core.system_a.render.WallRenderer`, as ``posemeter simulate beams --images``
 renders): the static wall is rendered once, with ``bank`` pre-computed noisy versions
-of it; frame ``k`` is bank image ``k % bank`` copied into slot ``k`` of a shared-memory
-ring (:class:`devices.shmring.ShmRing`) with the two spots drawn as small elliptical
+of it; frame ``k`` is bank image ``k % bank`` in slot ``k`` of a shared-memory
+ring (:class:`devices.shmring.ShmRing`; when ``slots`` is a multiple of ``bank`` a slot
+always holds the same bank image, so only the rectangles of the spots it last held are
+restored, not the megapixel copied) with the two spots drawn as small elliptical
 Gaussian patches (:meth:`devices.scene_beams.BeamsScene.spots`: the beam's elliptical
 cross-section projected obliquely onto the wall, turning with the attitude, reflected
 by the wall's texture, with shot noise; beam line 1's spot saturates).  ``Frame.data`` is a view of
@@ -45,6 +47,8 @@ from devices.shmring import ShmRing
 
 #: exposure and gain at which the wall and spots have their nominal brightness
 REF_EXPOSURE_US, REF_GAIN = 500.0, 1.0
+#: frames whose spot geometry a twin computes in one call
+AHEAD = 16
 
 
 def wall_renderer(scene, name: str, seed: int = 0, scale: float = 1.0, noise_dn: float = 2.0,
@@ -114,6 +118,8 @@ class SimWallCamera(_Paced):
         self._faults: collections.deque = collections.deque()
         self._last = None
         self._next: int | None = None
+        self._held: dict[int, tuple] = {}     # ring slot → what the renderer left in it
+        self._ahead: tuple | None = None       # (key, first counter, uv, cov, rel) ahead
 
     @property
     def image_size(self) -> tuple[int, int]:
@@ -136,6 +142,7 @@ class SimWallCamera(_Paced):
     def _open(self) -> None:
         if self.ring is None:
             self.ring = ShmRing(self.params["slots"], self.wall.shape)
+            self._held = {}
         self._next = None
         if self.trigger is not None:
             self.trigger.arm(self.name)
@@ -154,14 +161,37 @@ class SimWallCamera(_Paced):
             self._build_bank()
 
     def render(self, counter: int, t: float) -> np.ndarray:
-        """Frame ``counter`` (exposed at ``t``) into its ring slot; returns the view."""
+        """Frame ``counter`` (exposed at ``t``) into its ring slot; returns the view.
+
+        Cheap by construction, as the twin should be on a host that also runs the
+        application: the slot is restored from the noise bank only where the frame it
+        held had its spots (:meth:`WallRenderer.render`'s ``held``; the ring's slot count
+        is a multiple of the bank's, so a slot always holds the same bank frame), and the
+        spots' geometry is computed for :data:`AHEAD` frames at a time."""
         img = self.ring.slot(counter)
-        uv, cov, rel = self.scene.spots(self.name, t)
+        uv, cov, rel = self._spots(counter, t)
         peak = rel * np.array([self.params["spot_peak"], self.params["spot2_peak"]]) \
             * (self._scale() / 255.0)
-        self.renderer.render(counter, uv, cov, peak, out=img)
+        slot = counter % self.ring.slots
+        self.renderer.render(counter, uv, cov, peak, out=img, held=self._held.get(slot))
+        self._held[slot] = self.renderer.drawn
         self.ring.commit(counter)
         return img
+
+    def _spots(self, counter: int, t: float):
+        """The scene's spots for frame ``counter`` at ``t``, from a block of the next
+        :data:`AHEAD` frames' computed at once (recomputed when the sweep's start, the rate
+        or ``t`` is not the trigger's)."""
+        fps = self.params["fps"]
+        if t != self.epoch + counter / fps:
+            return self.scene.spots(self.name, t)
+        key = (getattr(getattr(self.scene, "sweep", None), "t0", None), fps)
+        a = self._ahead
+        if a is None or a[0] != key or not a[1] <= counter < a[1] + AHEAD:
+            j = np.arange(counter, counter + AHEAD)
+            a = self._ahead = (key, counter, *self.scene.spots(self.name, self.epoch + j / fps))
+        i = counter - a[1]
+        return a[2][i], a[3][i], a[4][i]
 
     def _read(self, timeout: float) -> list[Frame]:
         fps = self.params["fps"]

@@ -120,3 +120,23 @@ def test_near_pipeline_pose_agrees_with_truth_and_with_the_tilt_sensor():
     d = att[:, [0, 2]] - ref
     d -= np.median(d, axis=0)
     assert np.degrees(np.max(np.abs(d))) < 1.0
+
+
+def test_beams_scene_spots_for_many_instants_are_those_of_each_instant():
+    import time
+
+    from devices.scene_beams import BeamsScene
+
+    epoch = time.time()
+    sc = BeamsScene(0, t0=epoch)
+    ts = epoch + np.linspace(0.0, 30.0, 23).reshape(23)
+    uv, cov, rel = sc.spots("wall2", ts)
+    assert uv.shape == (23, 2, 2) and cov.shape == (23, 2, 2, 2) and rel.shape == (23, 2)
+    for i, t in enumerate(ts):
+        u1, c1, r1 = sc.spots("wall2", float(t))
+        assert np.allclose(uv[i], u1, rtol=0, atol=1e-9)
+        assert np.allclose(cov[i], c1, rtol=1e-12, atol=0)
+        assert np.allclose(rel[i], r1, rtol=1e-12, atol=0)
+    # a grid of instants keeps its shape
+    uv2, cov2, rel2 = sc.spots("wall1", ts.reshape(23, 1)[:20].reshape(4, 5))
+    assert uv2.shape == (4, 5, 2, 2) and cov2.shape == (4, 5, 2, 2, 2) and rel2.shape == (4, 5, 2)

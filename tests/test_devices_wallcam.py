@@ -196,3 +196,35 @@ def test_spots_found_again_after_a_long_gap_and_ids_kept_by_the_beam_geometry():
     assert pl.stats["ids_exchanged"] == 1
     _, e_plain = _pipeline_run(exchange_at=150, check=False)
     assert e_plain[150:].min() > 60                    # unchecked, every later one is wrong
+
+
+def test_the_twin_renders_each_frame_as_a_fresh_copy_would_and_cheaply():
+    """The twin restores only its spots' rectangles in a reused slot and computes the
+    spots' geometry for frames ahead: every frame is still the renderer's full frame for
+    the scene's spots at its time, through slot reuse and a change of exposure."""
+    from devices.wallcam import AHEAD, wall_renderer
+
+    epoch = time.time()
+    scene = BeamsScene(0, t0=epoch)
+    cam = SimWallCamera("wall1", scene=scene, epoch=epoch, fps=100, slots=8, bank=4)
+    cam.open()
+    try:
+        ref = wall_renderer(scene, "wall1", 0, 1.0, cam.params["noise"], 4)
+        peaks = np.array([cam.params["spot_peak"], cam.params["spot2_peak"]]) / 255.0
+        n = 3 * AHEAD + 5                    # several blocks ahead, every slot reused
+        for k in range(n):
+            t = epoch + k / 100
+            if k == 2 * AHEAD:
+                cam.configure(exposure=250.0)            # a new bank: the slots are copied
+                ref = wall_renderer(scene, "wall1", 0, 0.5, cam.params["noise"], 4)
+                peaks = peaks * 0.5
+            img = cam.render(k, t)
+            uv, cov, rel = scene.spots("wall1", t)       # one instant, as the core draws it
+            want = ref.render(k, uv, cov, rel * peaks)
+            assert np.array_equal(img, want), k
+        # a time off the trigger's grid is computed for that time
+        t = epoch + 0.123456
+        uv, cov, rel = scene.spots("wall1", t)
+        assert np.array_equal(cam.render(n, t), ref.render(n, uv, cov, rel * peaks))
+    finally:
+        cam.release()

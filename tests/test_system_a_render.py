@@ -80,3 +80,38 @@ def test_marks_only():
     r = WallRenderer(None, WallMarks(np.array([[50.0, 40.0]])), WallLook(n_noise=1),
                      image_size=(100, 80))
     assert r.wall[40, 50] > r.wall[40, 60] + 50
+
+
+@pytest.mark.parametrize("slots", [6, 5])
+def test_rendering_over_what_a_slot_holds_gives_the_same_frames_bit_for_bit(sim, slots):
+    """A ring of slots (6: a multiple of the bank's 3, so each slot holds one bank frame
+    and only the last spots' rectangles are restored; 5: not, so the whole frame is
+    copied) gives every frame exactly as a fresh copy would, a blocked beam included."""
+    w = sim.walls[0]
+    look = WallLook(n_noise=3)
+    fresh = WallRenderer(w.camera, wall_marks(w), look, seed=4)
+    ring_r = WallRenderer(w.camera, wall_marks(w), look, seed=4)
+    tr = beam_spots(sim, 0)
+    ring = np.zeros((slots,) + fresh.bank.shape[1:], fresh.bank.dtype)
+    held: dict[int, tuple] = {}
+    restored = 0
+    for k in range(20):
+        peak = tr.peak[k].copy()
+        if k == 9:
+            peak[1] = np.nan                          # beam 2 blocked in this frame
+        want = fresh.render(k, tr.uv[k], tr.cov[k], peak)
+        h = held.get(k % slots)
+        restored += h is not None and h[0] == k % look.n_noise
+        got = ring_r.render(k, tr.uv[k], tr.cov[k], peak, out=ring[k % slots], held=h)
+        held[k % slots] = ring_r.drawn
+        assert np.shares_memory(got, ring[k % slots])
+        assert np.array_equal(got, want), k
+        assert len(ring_r.drawn[1]) == (1 if k == 9 else 2)
+    assert restored == (20 - slots if slots % look.n_noise == 0 else 0)
+    # a rebuilt bank (new renderer) is never taken for what the slot holds
+    other = WallRenderer(w.camera, wall_marks(w), look, seed=5)
+    k = 20
+    got = other.render(k, tr.uv[k], tr.cov[k], tr.peak[k], out=ring[k % slots],
+                       held=held[k % slots])
+    assert np.array_equal(got, WallRenderer(w.camera, wall_marks(w), look, seed=5).render(
+        k, tr.uv[k], tr.cov[k], tr.peak[k]))

@@ -180,26 +180,46 @@ class WallRenderer:
         self._normals = rng.standard_normal(1 << 16).astype(np.float32)
 
     # ------------------------------------------------------------------ one frame
-    def render(self, k: int, uv, cov, peak, out: np.ndarray | None = None) -> np.ndarray:
+    def render(self, k: int, uv, cov, peak, out: np.ndarray | None = None,
+               held: tuple | None = None) -> np.ndarray:
         """Frame ``k``: bank frame ``k mod n_noise`` with spots at ``uv`` (S, 2) px,
         image covariances ``cov`` (S, 2, 2) px², peaks ``peak`` (S,) (fraction of full
         scale above the wall; NaN or ≤ 0 = not drawn, e.g. a blocked beam).  Writes into
-        ``out`` (H, W) of the bank's dtype when given, and returns the frame."""
+        ``out`` (H, W) of the bank's dtype when given, and returns the frame.
+
+        ``held``: what ``out`` holds already, when it is a frame this renderer drew (the
+        :attr:`drawn` of that call).  If that frame used the same bank frame, only its
+        spots' rectangles are restored from the bank instead of copying the whole frame:
+        a twin writing into a ring whose slot count is a multiple of ``n_noise`` copies
+        a few thousand pixels a frame, not a megapixel.  The frame is the same, bit for
+        bit.  After the call :attr:`drawn` describes ``out`` (bank frame, rectangles)."""
         look = self.look
+        b = k % look.n_noise
+        bank = self.bank[b]
         if out is None:
-            out = self.bank[k % look.n_noise].copy()
+            out = bank.copy()
+        elif held is not None and held[0] == b and held[2] is self.bank and out.shape == bank.shape:
+            for v0, v1, u0, u1 in held[1]:
+                out[v0:v1, u0:u1] = bank[v0:v1, u0:u1]
         else:
-            np.copyto(out, self.bank[k % look.n_noise])
+            np.copyto(out, bank)
         uv = np.asarray(uv, float).reshape(-1, 2)
         cov = np.asarray(cov, float).reshape(-1, 2, 2)
         peak = np.broadcast_to(np.asarray(peak, float), (len(uv),))
+        rects = []
         for s in range(len(uv)):
             if not (np.isfinite(peak[s]) and peak[s] > 0 and np.all(np.isfinite(uv[s]))):
                 continue
-            self._draw(out, uv[s], cov[s], peak[s])
+            r = self._draw(out, uv[s], cov[s], peak[s])
+            if r is not None:
+                rects.append(r)
+        #: what the last :meth:`render` left in its ``out``: (bank frame, spot rectangles
+        #: (v0, v1, u0, u1), the bank array itself — a rebuilt bank never matches)
+        self.drawn = (b, tuple(rects), self.bank)
         return out
 
-    def _draw(self, out, c, S, peak) -> None:
+    def _draw(self, out, c, S, peak):
+        """Draw one spot into ``out``; returns the rectangle written (v0, v1, u0, u1) or None."""
         look = self.look
         fs = look.full_scale
         W, H = self.size
@@ -208,7 +228,7 @@ class WallRenderer:
         iu, iv = int(round(c[0])), int(round(c[1]))
         u0, u1, v0, v1 = max(iu - h, 0), min(iu + h + 1, W), max(iv - h, 0), min(iv + h + 1, H)
         if u0 >= u1 or v0 >= v1:
-            return
+            return None
         dx = (np.arange(u0, u1, dtype=np.float32) - np.float32(c[0]))[None, :]
         dy = (np.arange(v0, v1, dtype=np.float32) - np.float32(c[1]))[:, None]
         q = np.float32(Si[0, 0]) * dx * dx + np.float32(2 * Si[0, 1]) * dx * dy + \
@@ -222,6 +242,7 @@ class WallRenderer:
         patch += sig + np.sqrt(sig * np.float32(fs / look.full_well)) * noise
         np.clip(np.rint(patch), 0, fs, out=patch)
         out[v0:v1, u0:u1] = patch
+        return v0, v1, u0, u1
 
     def render_sequence(self, uv, cov, peak, first: int = 0) -> np.ndarray:
         """Frames ``first …`` for spot tracks ``uv`` (N, S, 2), ``cov`` (N, S, 2, 2),
