@@ -102,27 +102,37 @@ class StaticWall:
     def _update(self) -> None:
         if not self._dirty:
             return
-        ok = self.count >= self.n_min
-        bad = ~ok
-        # in place, without full-frame temporaries (the same float32 values as
-        # np.where(ok, sum / max(count, 1), 0))
-        B = np.divide(self.sum, np.maximum(self.count, 1), dtype=np.float32)
-        B[bad] = 0
+        H, W = self.shape
+        if self._B is None:
+            # the model's full-frame arrays, written in place at every update: fresh 5 MB
+            # arrays cost their page faults each time (37 ms for a 10 ms update, in the
+            # first frames of a live run, when the tracker can least afford it)
+            self._B = np.empty((H, W), np.float32)
+            self._F = np.empty((H, W), np.float32)
+            self._light = np.empty((H, W), np.float32)
+            self._ok = np.empty((H, W), bool)
+            self._bad = np.empty((H, W), bool)
+            self._okf = np.empty((H, W), np.float32)
+            self._cnt1 = np.empty((H, W), np.uint16)
+        ok, bad, B, F = self._ok, self._bad, self._B, self._F
+        np.greater_equal(self.count, self.n_min, out=ok)
+        np.logical_not(ok, out=bad)
+        # B = sum / max(count, 1) where the wall is known, else 0
+        np.divide(self.sum, np.maximum(self.count, 1, out=self._cnt1), out=B, dtype=np.float32)
+        np.copyto(B, 0, where=bad)
         # lighting: normalised convolution of the valid pixels (holes do not darken it),
         # on an 8× reduced image (the light is smooth)
-        H, W = self.shape
         small = (max(W // 8, 1), max(H // 8, 1))
         sig = self.smooth_px / 8
+        np.copyto(self._okf, ok)
         num = cv2.GaussianBlur(cv2.resize(B, small, interpolation=cv2.INTER_AREA), (0, 0), sig)
-        den = cv2.GaussianBlur(cv2.resize(ok.astype(np.float32), small,
-                                          interpolation=cv2.INTER_AREA), (0, 0), sig)
-        light = cv2.resize(num / np.maximum(den, 1e-3), (W, H), interpolation=cv2.INTER_LINEAR)
-        self._light = np.maximum(light, 1e-6, out=light)
-        self._B = B
-        F = np.divide(B, self._light, dtype=np.float32)
-        F[bad] = 1
-        self._F = F
-        self._ok = ok
+        den = cv2.GaussianBlur(cv2.resize(self._okf, small, interpolation=cv2.INTER_AREA),
+                               (0, 0), sig)
+        cv2.resize(num / np.maximum(den, 1e-3), (W, H), dst=self._light,
+                   interpolation=cv2.INTER_LINEAR)
+        np.maximum(self._light, 1e-6, out=self._light)
+        np.divide(B, self._light, out=F, dtype=np.float32)
+        np.copyto(F, 1, where=bad)
         self._model_frames = self.frames
         self._dirty = False
 
