@@ -28,7 +28,7 @@ from typing import Callable, Mapping
 
 import numpy as np
 
-from core.system_a.chain import measure_attitude, rig_from_dict, spots_to_world
+from core.system_a.chain import measure_attitude, rig_from_dict, solve_attitude, spots_to_world
 from core.system_a.spots import SpotTracker
 
 #: beam-line angle error (rad) above which a set's spot ids are checked (the measured
@@ -94,8 +94,11 @@ class BeamsPipeline:
         self.stats["incomplete"] += sum(not s.complete for s in sets)
         self._searched = []
         u, v = self.detect(sets)
-        self._check_ids(u, v, self._searched)
-        m = measure_attitude(self.chain_rig, np.stack([u, v], axis=-1), self.method)
+        # the measure-beams chain (measure_attitude) in its two halves: the world spots
+        # are also what the id check needs
+        P = spots_to_world(self.chain_rig, np.stack([u, v], axis=-1))
+        self._check_ids(u, v, self._searched, P)
+        m = solve_attitude(P, self.chain_rig.body_beams, self.method)
         if m.valid.any():
             self._last_R = m.R[np.flatnonzero(m.valid)[-1]]
         ang = m.attitude.euler
@@ -106,18 +109,20 @@ class BeamsPipeline:
                 "u": u, "v": v, "pitch": ang[:, 0], "yaw": ang[:, 1], "roll": ang[:, 2],
                 "valid": m.valid.astype(np.uint8)}
 
-    def _angle_error(self, u, v) -> np.ndarray:
+    def _angle_error(self, u, v, P=None) -> np.ndarray:
         """|angle between the two measured beam lines − the body beams' angle| (rad) per
         row; NaN where a spot is missing.  The beams are rigid on the body, so a right
-        assignment of spots to ids gives ~0 and an exchanged pair on one wall does not."""
-        P = spots_to_world(self.chain_rig, np.stack([u, v], axis=-1))
+        assignment of spots to ids gives ~0 and an exchanged pair on one wall does not.
+        ``P``: the world spots of ``u``, ``v`` when already computed."""
+        if P is None:
+            P = spots_to_world(self.chain_rig, np.stack([u, v], axis=-1))
         l1, l2 = P[:, 2] - P[:, 0], P[:, 3] - P[:, 1]
         with np.errstate(invalid="ignore"):
             c = np.einsum("ij,ij->i", l1, l2) / (np.linalg.norm(l1, axis=1) *
                                                  np.linalg.norm(l2, axis=1))
         return np.abs(np.arccos(np.clip(c, -1, 1)) - self._beam_angle)
 
-    def _check_ids(self, u, v, searched) -> None:
+    def _check_ids(self, u, v, searched, P) -> None:
         """Keep the spots' ids consistent with the rigid beams.  Where a camera found its
         spots again by a full-frame search (ids from the nearest last positions) or the
         two measured beam lines are not at the body beams' angle (more than
@@ -125,8 +130,9 @@ class BeamsPipeline:
         clearly better, apply it from that set on and in the tracker (counted as
         ``ids_exchanged``).  Exchanging either wall's pair restores the lines' angle (the
         other gives beam lines 1 and 2 exchanged): the attitude nearest the last one
-        decides, else the wall that was searched; otherwise nothing is changed."""
-        err = self._angle_error(u, v)
+        decides, else the wall that was searched; otherwise nothing is changed.  ``P``:
+        the world spots of ``u``, ``v``, exchanged with them."""
+        err = self._angle_error(u, v, P)
         rows = sorted({i for i, _ in searched} |
                       set(np.flatnonzero(np.nan_to_num(err) > ID_CHECK_RAD).tolist()))
         pairs = [(cam, [k - 1 for k in ids]) for cam, ids in self.cameras.items()
@@ -161,6 +167,7 @@ class BeamsPipeline:
             for j in combos[best]:
                 cam, (a, b) = pairs[j]
                 u[i:, [a, b]], v[i:, [a, b]] = u[i:, [b, a]], v[i:, [b, a]]
+                P[i:, [a, b]] = P[i:, [b, a]]
                 self.trackers[cam].exchange(*self.cameras[cam])
                 self.stats["ids_exchanged"] += 1
 

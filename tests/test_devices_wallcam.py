@@ -147,6 +147,7 @@ def _pipeline_run(gaps=(), exchange_at=None, check=True):
     the pipeline and the attitude errors against the truth (arcmin, max over the axes)."""
     from core.geometry.rotation import matrix_to_euler
     from core.io.fileio import read_json
+    from core.system_a.chain import measure_attitude
     from devices.aligner import AlignedSet
     from devices.base import Frame
     from devices.pipeline_beams import BeamsPipeline
@@ -171,6 +172,10 @@ def _pipeline_run(gaps=(), exchange_at=None, check=True):
             t = epoch + k / 50
             fr = {n: Frame(n, k, t, t, "image", c.render(k, t), {}) for n, c in cams.items()}
             r = pl.process([AlignedSet(k, t, fr)])
+            # the result is the measure-beams chain's on the pixels it reports
+            m = measure_attitude(pl.chain_rig, np.stack([r["u"], r["v"]], -1), pl.method)
+            assert np.array_equal(m.attitude.euler, np.c_[r["pitch"], r["yaw"], r["roll"]],
+                                  equal_nan=True)
             if r["valid"][0]:
                 e = np.array([r["pitch"][0], r["yaw"][0], r["roll"][0]]) - \
                     matrix_to_euler(scene.attitude(t))
