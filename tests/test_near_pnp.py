@@ -199,3 +199,28 @@ def test_non_planar_target_is_refused():
     bad = PlanarTarget(RING.names, RING.points + [0.0, 0.0, 1.0])
     with pytest.raises(ValueError, match="Z = 0"):
         solve_planar_pose(CAM, bad, np.zeros((1, 4, 2)))
+
+
+def test_a_mirror_that_falls_into_the_first_minimum_stops_there_with_the_same_results(monkeypatch):
+    """The mirror candidate of a near-frontal target converges to the linear start's
+    minimum, slowly; it is stopped once within MERGE_RAD of it.  Poses, ambiguity flags
+    and the alternative are those of refining it to the end (MERGE_RAD = 0)."""
+    import core.near.pnp as pnp
+
+    sim = simulate_near(1, distances_mm=(500.0, 5000.0), frames_per_distance=150)
+    fast = pnp.solve_planar_pose(sim.camera, sim.target, sim.uv, sigma_px=0.05, track=True)
+    merges = []
+    orig = pnp._refine_lm
+    monkeypatch.setattr(pnp, "_refine_lm", lambda *a: (r := orig(*a), merges.append(r[4]))[0])
+    pnp.solve_planar_pose(sim.camera, sim.target, sim.uv, sigma_px=0.05, track=True)
+    assert np.concatenate(merges).sum() > 100          # most mirrors merge on this target
+    monkeypatch.setattr(pnp, "MERGE_RAD", 0.0)
+    full = pnp.solve_planar_pose(sim.camera, sim.target, sim.uv, sigma_px=0.05, track=True)
+    ok = full.ok
+    assert ok.sum() > 250 and np.array_equal(fast.status, full.status)
+    assert np.array_equal(fast.ambiguous, full.ambiguous) and full.ambiguous.sum() > 5
+    assert np.nanmax(angle_between(fast.R[ok], full.R[ok])) < 1e-7
+    assert np.nanmax(np.abs(fast.t[ok] - full.t[ok])) < 1e-4                 # mm
+    assert np.nanmax(np.abs(fast.rms_px[ok] - full.rms_px[ok])) < 1e-9
+    assert np.nanmax(angle_between(fast.alt_R[ok], full.alt_R[ok])) < 1e-6
+    assert np.nanmax(np.abs(fast.alt_rms_px[ok] - full.alt_rms_px[ok])) < 1e-9

@@ -350,9 +350,21 @@ def refine_lm(camera, P, p0, obs, w, max_iter: int = 50, tol: float = 1e-12):
     return _refine_lm(camera, P, p0, obs, w, max_iter, tol)
 
 
-def _refine_lm(camera, P, p0, obs, w, max_iter, tol):
+#: a mirror candidate whose attitude comes this close to its frame's converged first
+#: candidate is in the same minimum: it is not refined further (:func:`_refine_both`)
+MERGE_RAD = np.radians(0.5)
+
+
+def _refine_lm(camera, P, p0, obs, w, max_iter, tol, mirror_of=None):
+    """:func:`refine_lm` on one block.  ``mirror_of`` (F,) int: for a mirror candidate
+    the row of its frame's first candidate, else −1; a mirror candidate still being
+    refined once that row has converged stops when its attitude is within
+    :data:`MERGE_RAD` of it and its position within 1e-3 of the distance (the same
+    minimum: refining it on would only find the first candidate again).  Returns also
+    ``merged`` (F,) bool, the mirror candidates stopped so."""
     p = p0.copy()
     F = len(p)
+    merged = np.zeros(F, bool)
     r, J, _ = _residuals(camera, P, p, obs, w)
     sse = np.einsum("fk,fk->f", r, r)
     JtJ = np.matmul(np.swapaxes(J, 1, 2), J)
@@ -395,7 +407,21 @@ def _refine_lm(camera, P, p0, obs, w, max_iter, tol):
         conv[rej] = -gain[rej] <= 1e-9 * sse[idx[rej]] + 1e-24
         conv |= small_step | (lam[idx] > 1e10) | (~np.isfinite(ssen) & ~better)
         active[idx[conv]] = False
-    return p, sse, JtJ, iters
+        if mirror_of is not None:
+            m = idx[~conv]
+            m = m[(mirror_of[m] >= 0)]
+            m = m[~active[mirror_of[m]]]
+            if m.size:
+                q = mirror_of[m]
+                near = (angle_between(euler_to_matrix(p[m, :3]), euler_to_matrix(p[q, :3]))
+                        < MERGE_RAD) & \
+                    (np.linalg.norm(p[m, 3:] - p[q, 3:], axis=-1) <
+                     1e-3 * np.linalg.norm(p[q, 3:], axis=-1))
+                active[m[near]] = False
+                merged[m[near]] = True
+    if mirror_of is None:
+        return p, sse, JtJ, iters
+    return p, sse, JtJ, iters, merged
 
 
 def _in_front(R, t, P, w) -> np.ndarray:
@@ -405,13 +431,21 @@ def _in_front(R, t, P, w) -> np.ndarray:
 
 
 def _refine_both(camera, P, obs, w, cands):
-    """Refine both candidates; return per-frame chosen / other arrays."""
+    """Refine both candidates (the linear pose and its mirror) of every frame, in blocks
+    of :data:`CHUNK` candidates; returns the per-candidate arrays and ``merged`` (F,): the
+    mirror fell into the first candidate's minimum (it is then that minimum again, not
+    a second solution; its ``p``/``sse`` are where it stopped)."""
     F = obs.shape[0]
-    p0 = np.concatenate(cands)  # (2F, 6)
-    obs2 = np.concatenate([obs, obs])
-    w2 = np.concatenate([w, w])
-    p, sse, JtJ, it = refine_lm(camera, P, p0, obs2, w2)
-    return p[:F], p[F:], sse[:F], sse[F:], JtJ[:F], JtJ[F:], it[:F], it[F:]
+    out = []
+    for i in range(0, F, CHUNK // 2):
+        n = min(CHUNK // 2, F - i)
+        p0 = np.concatenate([c[i:i + n] for c in cands])  # (2n, 6)
+        o, ww = obs[i:i + n], w[i:i + n]
+        mirror_of = np.r_[np.full(n, -1), np.arange(n)]
+        p, sse, JtJ, it, mg = _refine_lm(camera, P, p0, np.concatenate([o, o]),
+                                         np.concatenate([ww, ww]), 50, 1e-12, mirror_of)
+        out.append((p[:n], p[n:], sse[:n], sse[n:], JtJ[:n], JtJ[n:], it[:n], it[n:], mg[n:]))
+    return tuple(np.concatenate(x) for x in zip(*out))
 
 
 def solve_planar_pose(camera: PinholeCamera, target: PlanarTarget, uv, *,
@@ -471,7 +505,8 @@ def solve_planar_pose(camera: PinholeCamera, target: PlanarTarget, uv, *,
             Ro, to, sse_o = np.full_like(R0, np.nan), np.full_like(t0, np.nan), np.full(good.size, np.nan)
         else:
             p_flip = np.concatenate([matrix_to_euler(flip_candidate(R0, t0)), t0], -1)
-            pa, pb, sa, sb, Ja, Jb, ia, ib = _refine_both(camera, P, g_obs, g_w, [p_lin, p_flip])
+            pa, pb, sa, sb, Ja, Jb, ia, ib, merged = _refine_both(camera, P, g_obs, g_w,
+                                                                  [p_lin, p_flip])
             Ra_, Rb_ = euler_to_matrix(pa[:, :3]), euler_to_matrix(pb[:, :3])
             # a candidate that puts a used point behind the camera is no solution
             front_a = _in_front(Ra_, pa[:, 3:], P, g_w)
@@ -479,7 +514,11 @@ def solve_planar_pose(camera: PinholeCamera, target: PlanarTarget, uv, *,
             any_front = front_a | front_b
             sa = np.where(np.isfinite(sa) & (front_a | ~any_front), sa, np.inf)
             sb = np.where(np.isfinite(sb) & (front_b | ~any_front), sb, np.inf)
-            first = sa <= sb
+            first = (sa <= sb) | (merged & np.isfinite(sa))
+            # a merged mirror is the first candidate's minimum again: the alternative is it
+            pb = np.where(merged[:, None], pa, pb)
+            sb = np.where(merged, sa, sb)
+            Rb_ = np.where(merged[:, None, None], Ra_, Rb_)
             sel = first[:, None]
             Rs = np.where(sel[..., None], Ra_, Rb_)
             ts = np.where(sel, pa[:, 3:], pb[:, 3:])
