@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 
 import h5py
@@ -147,3 +148,39 @@ def test_with_block_closes_with_the_status_of_how_it_ended(tmp_path):
     assert read_session(tmp_path / "ok.h5").status == "success"
     bad = read_session(tmp_path / "bad.h5")
     assert bad.status == "failed" and bad.n_samples == {"results/pose": 2}
+
+
+def test_messages_carry_arrays_out_of_band_and_come_back_equal():
+    """send_message / recv_message over a socket pair: every column comes back equal
+    (dtype, shape, values), the contiguous arrays (strings too) travel as buffers of their
+    own and the rest (a strided view, a scalar) inside the pickle."""
+    import socket
+    from multiprocessing.connection import Connection
+
+    from core.session.recorder_process import recv_message, send_message
+
+    a, b = socket.socketpair()
+    ca, cb = Connection(a.detach()), Connection(b.detach())
+    try:
+        rng = np.random.default_rng(3)
+        big = rng.integers(0, 4096, (300, 2048)).astype(np.uint16)
+        msg = ("append", "streams", "line_1L", {"t": np.linspace(0, 1, 300), "line": big,
+               "strided": big[::2, ::3], "name": np.array(["a", "bc"]), "one": np.float32(2.5)},
+               {"t": "s"}, None, 4)
+        sent = []
+        orig = ca.send_bytes
+        ca.send_bytes = lambda buf: (sent.append(len(memoryview(buf).cast("B"))), orig(buf))[1]
+        t = threading.Thread(target=send_message, args=(ca, msg))
+        t.start()                      # the socket's buffer is smaller than the message
+        got = recv_message(cb)
+        t.join()
+        assert got[:3] == msg[:3] and got[4:] == msg[4:]
+        for k, v in msg[3].items():
+            assert got[3][k].dtype == np.asarray(v).dtype and np.array_equal(got[3][k], v)
+        # the pickle (the strided view copied into it), then the contiguous arrays as
+        # they are in memory
+        assert sent[1:] == [300 * 8, big.nbytes, 2 * 2 * 4]
+        assert big[::2, ::3].nbytes < sent[0] < big[::2, ::3].nbytes + 10_000
+    finally:
+        ca.close()
+        cb.close()

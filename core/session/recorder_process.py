@@ -7,8 +7,11 @@ held the GIL for tens of milliseconds at each flush, so the live path's results 
 behind them: on a 2-core machine the dashboard's latency p99 went from 87 ms to
 330–470 ms while recording (issue 13, ``docs/benchmarks.md``).  In a child process
 the same :class:`~core.session.recorder.SessionRecorder` works on its own GIL, at
-a lower CPU priority; the acquiring process only pickles each append's columns into
-a socket (a copy, ≈ 1 % of a core at 33 MB/s) — the socket's write releases the GIL.
+a lower CPU priority; the acquiring process only writes each append's columns into
+a socket: the message is pickled with protocol 5 and its arrays' buffers follow it as
+they are (:func:`send_message`), so the acquiring process holds the GIL for a small
+pickle, not for a copy of the rows (the pickle's copy was 7 % of the worker's GIL time
+at 33 MB/s) — the socket's writes release the GIL.
 
 :class:`RecorderProcess` has the recorder's methods (``append``, ``add_calibration``,
 ``set_statistics``, ``flush``, ``n_samples``, ``close``; attributes ``path``, ``kind``,
@@ -36,7 +39,8 @@ The child is ``python -m core.session.recorder_process FD`` (a bundle's executab
 ``multiprocessing.connection.Connection``; not ``multiprocessing.Process``, whose spawn
 start re-runs the parent's ``__main__`` (Qt, in the GUI's worker) in the child.
 
-Messages, parent → child: ``("open", path, kind, options)`` (answered ``("ok", info)`` or
+Messages (parent → child by :func:`send_message` / :func:`recv_message`, child → parent
+as ``Connection.send`` pickles), parent → child: ``("open", path, kind, options)`` (answered ``("ok", info)`` or
 ``("failed", 0, type, text)``), ``("append", section, group, cols, units, description,
 record_every)``, ``("cal", name, record)``, ``("stats", statistics)`` (not answered),
 ``("flush"|"n_samples", seq)``, ``("close", seq, status, note, statistics)`` (answered
@@ -49,6 +53,7 @@ from __future__ import annotations
 import builtins
 import itertools
 import os
+import pickle
 import socket
 import subprocess
 import sys
@@ -68,6 +73,26 @@ ORPHAN_NOTE = ("the acquiring process ended without closing the recording; the r
                "process wrote what it had received and closed the file")
 #: seconds to wait for the child to open the file
 OPEN_TIMEOUT_S = 60.0
+
+
+def send_message(conn, msg) -> None:
+    """Send ``msg`` on ``conn`` (a ``multiprocessing.connection.Connection``): a protocol-5
+    pickle whose contiguous buffers (numpy arrays) are not copied into it but sent after
+    it, each as it is in memory."""
+    bufs: list[pickle.PickleBuffer] = []
+    head = pickle.dumps(msg, protocol=5, buffer_callback=bufs.append)
+    conn.send_bytes(len(bufs).to_bytes(4, "little") + head)
+    for b in bufs:
+        conn.send_bytes(b.raw())
+
+
+def recv_message(conn):
+    """The message :func:`send_message` sent (its arrays are read-only views of the
+    received bytes)."""
+    data = conn.recv_bytes()
+    n = int.from_bytes(data[:4], "little")
+    bufs = [conn.recv_bytes() for _ in range(n)]
+    return pickle.loads(memoryview(data)[4:], buffers=bufs)
 
 
 def _error(kind: str, text: str) -> BaseException:
@@ -200,7 +225,7 @@ class RecorderProcess(ClosesWithStatus):
     # ------------------------------------------------------------------ transport
     def _send(self, msg) -> None:
         try:
-            self._conn.send(msg)
+            send_message(self._conn, msg)
         except (OSError, EOFError) as exc:
             raise self._died() from exc
 
@@ -350,7 +375,7 @@ def serve(conn) -> int:
     from core.session.recorder import SessionRecorder
 
     try:
-        first = conn.recv()
+        first = recv_message(conn)
     except (EOFError, OSError):
         return 0                          # a spare whose parent ended without using it
     try:
@@ -363,7 +388,7 @@ def serve(conn) -> int:
     conn.send(("ok", {"uuid": rec.uuid, "start_time": rec.start_time}))
     while True:
         try:
-            msg = conn.recv()
+            msg = recv_message(conn)
         except (EOFError, OSError):
             rec.close("failed", note=ORPHAN_NOTE)
             return 2
