@@ -1,6 +1,8 @@
 """LED centroids on simulated images, blob rejection, ring identification."""
 
 import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from core.near.blobs import BlobParams, detect_blobs, detect_frame, identify_ring
 from core.near.sim import render_spots, simulate_near
@@ -110,3 +112,18 @@ def test_inner_ring_picked_among_both_rings_by_prediction_from_the_far_pose():
     t_far = t + [[6.0, -4.0, 10.0]]
     predicted = project(cam, R_far, t_far, ring_target(280.0).points)[0]
     np.testing.assert_allclose(identify_ring(blobs, previous=predicted, gate_px=10.0), inner)
+
+
+@settings(max_examples=300)
+@given(st.integers(1, 80), st.integers(1, 80), st.sampled_from([np.uint8, np.uint16]),
+       st.sampled_from([1, 2, 17, 255, 4095, 65535]), st.integers(0, 2 ** 32 - 1))
+def test_background_from_histograms_is_the_sorting_median_exactly(h, w, dtype, top, seed):
+    """The integer path of the background (medians from histograms) gives exactly what
+    np.median of the float32 grid gives: odd and even grids, one level, the full range."""
+    from core.near.blobs import _background
+
+    top = min(top, np.iinfo(dtype).max)
+    img = np.random.default_rng(seed).integers(0, top + 1, (h, w)).astype(dtype)
+    s = img[::7, ::7].astype(np.float32)
+    med = float(np.median(s))
+    assert _background(img) == (med, 1.4826 * float(np.median(np.abs(s - med))))

@@ -59,10 +59,29 @@ class Blobs:
 
 
 def _background(img) -> tuple[float, float]:
-    s = img[::7, ::7].astype(np.float32)
+    """Median and MAD noise (1.4826 × the median absolute deviation) of a sparse grid."""
+    g = img[::7, ::7]
+    if g.dtype.kind == "u" and g.dtype.itemsize <= 2 and g.size:
+        # integer pixels: both medians from histograms (2-4× cheaper than sorting, and
+        # the near pipeline's per-frame cost is paid 60 times a second), exactly the values
+        # np.median gives
+        h = np.bincount(g.ravel(), minlength=1)
+        twice = _twice_median(h)                              # 2 × median
+        d = np.abs(2 * g.ravel().astype(np.int32) - twice)    # 2 × |pixel − median|
+        return twice / 2, 1.4826 * (_twice_median(np.bincount(d)) / 4)
+    s = g.astype(np.float32)
     med = float(np.median(s))
     mad = float(np.median(np.abs(s - med)))
     return med, 1.4826 * mad
+
+
+def _twice_median(hist) -> int:
+    """2 × the median of the values a histogram ``hist`` (counts of 0, 1, …) counts."""
+    c = np.cumsum(hist)
+    n = int(c[-1])
+    lo = int(np.searchsorted(c, (n - 1) // 2 + 1))       # the (n−1)//2-th value, 0-based
+    hi = int(np.searchsorted(c, n // 2 + 1))             # the n//2-th
+    return lo + hi
 
 
 #: side of the cells in which the image is first searched (px)
