@@ -127,3 +127,28 @@ def test_background_from_histograms_is_the_sorting_median_exactly(h, w, dtype, t
     s = img[::7, ::7].astype(np.float32)
     med = float(np.median(s))
     assert _background(img) == (med, 1.4826 * float(np.median(np.abs(s - med))))
+
+
+@settings(max_examples=300)
+@given(st.integers(2, 14), st.integers(2, 14), st.floats(0.2, 0.95), st.integers(0, 2 ** 32 - 1))
+def test_elongation_is_that_of_the_pixels_covariance(h, w, fill, seed):
+    from core.near.blobs import _elongation
+
+    m = np.random.default_rng(seed).random((h, w)) < fill
+    ys, xs = np.nonzero(m)
+    if xs.size < 3:
+        return
+    ev = np.linalg.eigvalsh(np.cov(np.stack([xs, ys]).astype(float)))
+    e = _elongation(m)
+    if ev[0] > 1e-9 * ev[1]:
+        assert abs(e - np.sqrt(ev[1] / ev[0])) <= 1e-9 * e
+    else:                                    # collinear pixels: a line, never a spot
+        assert e > 1e4
+
+
+def test_elongation_of_a_line_and_a_disc():
+    from core.near.blobs import _elongation
+
+    yy, xx = np.mgrid[-6:7, -6:7]
+    assert abs(_elongation(xx ** 2 + yy ** 2 <= 25) - 1.0) < 1e-12
+    assert _elongation(np.eye(8, dtype=bool)) == np.inf and _elongation(np.ones((1, 9), bool)) == np.inf

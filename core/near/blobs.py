@@ -111,6 +111,23 @@ def _candidate_windows(img, thr):
     return out
 
 
+def _elongation(mask) -> float:
+    """sqrt(λ_max / λ_min) of the second moments of the pixels of ``mask`` (inf for a
+    line or a point): the covariance from integer sums (exact), its eigenvalues in closed
+    form — ``np.cov`` + ``eigvalsh`` cost ten times more, for every blob of every frame."""
+    ys, xs = np.nonzero(mask)
+    n = xs.size
+    if n < 2:
+        return np.inf
+    sx, sy = int(xs.sum()), int(ys.sum())
+    sxx = float(n * int(xs @ xs) - sx * sx)        # n² × the covariances × (n − 1) / n
+    syy = float(n * int(ys @ ys) - sy * sy)
+    sxy = float(n * int(xs @ ys) - sx * sy)
+    half, d = (sxx + syy) / 2, np.hypot((sxx - syy) / 2, sxy)
+    lo, hi = half - d, half + d
+    return float(np.sqrt(hi / lo)) if lo > 0 else np.inf
+
+
 def _cell_centres(n: int) -> np.ndarray:
     """Sample positions whose ``CELL``-wide dilation windows ``[c − CELL/2, c + CELL/2)``
     cover ``0 … n−1`` (the last one moved onto the border when ``n`` is not a multiple)."""
@@ -155,10 +172,7 @@ def detect_frame(img, params: BlobParams = BlobParams()) -> np.ndarray:
             cv = float(win.sum(1) @ np.arange(v0, v1)) / wsum
             if area >= 5:
                 # shape from the thresholded pixels' second moments
-                ys, xs = np.nonzero(labels[y:y + h, x:x + w] == k)
-                C = np.cov(np.stack([xs, ys]).astype(float))
-                ev = np.linalg.eigvalsh(C)
-                if ev[0] <= 0 or np.sqrt(ev[1] / ev[0]) > params.max_elongation:
+                if _elongation(labels[y:y + h, x:x + w] == k) > params.max_elongation:
                     continue
             out.append((cu, cv, float(area), float(wsum)))
     if len(out) > 1:  # windows may overlap: keep each blob once
