@@ -48,7 +48,6 @@ from __future__ import annotations
 import itertools
 import json
 import os
-import socket
 import subprocess
 import sys
 import threading
@@ -308,26 +307,17 @@ class _Proc:
 
     @classmethod
     def spawn(cls, rig, options: dict):
-        from multiprocessing.connection import Connection
-        a, b = socket.socketpair()
-        root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-        env = dict(os.environ)
-        env["PYTHONPATH"] = os.pathsep.join([root] + [p for p in env.get(
-            "PYTHONPATH", "").split(os.pathsep) if p])
-        argv = [str(b.fileno()), json.dumps({"rig": rig, "options": options})]
-        if getattr(sys, "frozen", False):
-            # a bundle (PyInstaller): the executable is the posemeter command, which
-            # runs the worker when it finds this variable (app.cli.main)
-            cmd = [sys.executable]
-            env[WORKER_ENV] = json.dumps(argv)
-        else:
-            cmd = [sys.executable, "-m", "app.worker", *argv]
-        try:
-            popen = subprocess.Popen(cmd, pass_fds=(b.fileno(),), env=env,
-                                     stdin=subprocess.DEVNULL)
-        finally:
-            b.close()                 # the child's end: its death must end our recv
-        return cls(popen), Connection(a.detach())
+        from core.io.child import spawn_with_socket
+
+        def command(fd: int):
+            argv = [str(fd), json.dumps({"rig": rig, "options": options})]
+            if getattr(sys, "frozen", False):
+                # a bundle (PyInstaller): the executable is the posemeter command, which
+                # runs the worker when it finds this variable (app.cli.main)
+                return [sys.executable], {WORKER_ENV: json.dumps(argv)}
+            return [sys.executable, "-m", "app.worker", *argv], {}
+        popen, conn = spawn_with_socket(command)
+        return cls(popen), conn
 
     def is_alive(self) -> bool:
         return self.popen.poll() is None
@@ -797,25 +787,21 @@ class WorkerAcquisition:
 def threads_cpu_s() -> dict[str, float]:
     """CPU seconds of every live thread of this process, by thread name (threads of one
     name summed): where the worker's CPU goes, without a profiler's per-call overhead."""
+    from core.io.child import cpu_seconds
+
     out: dict[str, float] = {}
-    tick = os.sysconf("SC_CLK_TCK")
     for t in threading.enumerate():
-        try:
-            with open(f"/proc/self/task/{t.native_id}/stat") as fh:
-                parts = fh.read().rsplit(")", 1)[1].split()
-        except (OSError, TypeError, IndexError):
-            continue
-        out[t.name] = out.get(t.name, 0.0) + (int(parts[11]) + int(parts[12])) / tick
+        if t.native_id is not None:
+            out[t.name] = out.get(t.name, 0.0) + cpu_seconds(f"self/task/{t.native_id}")
     return out
 
 
 def _pid_alive(pid: int) -> bool:
     """Whether process ``pid`` runs (a zombie does not)."""
-    try:
-        with open(f"/proc/{pid}/stat") as fh:
-            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except (OSError, IndexError):
-        return False
+    from core.io.child import proc_stat
+
+    f = proc_stat(str(pid))
+    return bool(f) and f[0] != "Z"
 
 
 def _wait_pid_gone(pid: int, timeout: float) -> bool:
@@ -829,12 +815,10 @@ def _wait_pid_gone(pid: int, timeout: float) -> bool:
 
 
 def _proc_cpu_s(pid: int) -> float:
-    try:
-        with open(f"/proc/{pid}/stat") as fh:
-            parts = fh.read().rsplit(")", 1)[1].split()
-        return (int(parts[11]) + int(parts[12])) / os.sysconf("SC_CLK_TCK")
-    except (OSError, IndexError, ValueError):
-        return 0.0
+    """CPU seconds process ``pid`` has used (0 when it is gone)."""
+    from core.io.child import cpu_seconds
+
+    return cpu_seconds(str(pid))
 
 
 if __name__ == "__main__":

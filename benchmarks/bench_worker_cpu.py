@@ -25,25 +25,17 @@ from collections import defaultdict
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-TICK = os.sysconf("SC_CLK_TCK")
+sys.path.insert(0, str(ROOT))
+
+from core.io.child import cpu_seconds  # noqa: E402
 
 
 def _task_cpu(tid: int) -> float:
-    try:
-        with open(f"/proc/self/task/{tid}/stat") as fh:
-            p = fh.read().rsplit(")", 1)[1].split()
-        return (int(p[11]) + int(p[12])) / TICK
-    except (OSError, IndexError, ValueError):
-        return 0.0
+    return cpu_seconds(f"self/task/{tid}")
 
 
 def _proc_cpu(pid: int) -> float:
-    try:
-        with open(f"/proc/{pid}/stat") as fh:
-            p = fh.read().rsplit(")", 1)[1].split()
-        return (int(p[11]) + int(p[12])) / TICK
-    except (OSError, IndexError, ValueError):
-        return 0.0
+    return cpu_seconds(str(pid))
 
 
 def use_scalar_parser() -> None:

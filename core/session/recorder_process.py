@@ -54,7 +54,6 @@ import builtins
 import itertools
 import os
 import pickle
-import socket
 import subprocess
 import sys
 import threading
@@ -110,27 +109,12 @@ class _Child:
     """A started ``python -m core.session.recorder_process FD`` not yet told its file."""
 
     def __init__(self, nice: int):
-        from multiprocessing.connection import Connection
+        from core.io.child import spawn_with_socket
 
-        a, b = socket.socketpair()
-        root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-        env = dict(os.environ)
-        env["PYTHONPATH"] = os.pathsep.join([root] + [p for p in env.get(
-            "PYTHONPATH", "").split(os.pathsep) if p])
-        try:
-            self.popen = subprocess.Popen(
-                [sys.executable, "-m", "core.session.recorder_process", str(b.fileno())],
-                pass_fds=(b.fileno(),), env=env, stdin=subprocess.DEVNULL)
-        finally:
-            b.close()                   # the child's end: its death must end our recv
+        self.popen, self.conn = spawn_with_socket(
+            lambda fd: ([sys.executable, "-m", "core.session.recorder_process", str(fd)], {}),
+            nice)
         self.nice = int(nice)
-        if nice:
-            try:
-                os.setpriority(os.PRIO_PROCESS, self.popen.pid,
-                               min(19, os.getpriority(os.PRIO_PROCESS, 0) + int(nice)))
-            except (AttributeError, OSError):
-                pass
-        self.conn = Connection(a.detach())
 
     def alive(self) -> bool:
         return self.popen.poll() is None
