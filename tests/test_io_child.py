@@ -14,12 +14,13 @@ import os, sys, time
 from multiprocessing.connection import Connection
 c = Connection(int(sys.argv[1]))
 c.send({"pythonpath": os.environ["PYTHONPATH"], "extra": os.environ.get("POSEMETER_X"),
-        "nice": os.getpriority(os.PRIO_PROCESS, 0), "stdin": sys.stdin.read()})
+        "stdin": sys.stdin.read()})
 if c.recv() == "burn":
     t = time.process_time()
     while time.process_time() - t < 0.3:
         pass
-    c.send("burnt")
+    # the priority is set by the parent once the child runs: asked after a round trip
+    c.send(("burnt", os.getpriority(os.PRIO_PROCESS, 0)))
     c.recv()
 """
 
@@ -36,9 +37,8 @@ def test_the_child_talks_on_its_end_with_the_project_first_on_its_path():
         assert hello["pythonpath"].split(os.pathsep)[0] == ROOT
         assert os.path.isdir(os.path.join(ROOT, "core", "io"))
         assert hello["extra"] == "yes" and hello["stdin"] == ""          # /dev/null
-        assert hello["nice"] == min(19, os.getpriority(os.PRIO_PROCESS, 0) + 3)
         conn.send("burn")
-        assert conn.recv() == "burnt"
+        assert conn.recv() == ("burnt", min(19, os.getpriority(os.PRIO_PROCESS, 0) + 3))
         st = proc_stat(str(popen.pid))
         assert st is not None and st[0] in "RSD"
         assert 0.25 < cpu_seconds(str(popen.pid)) < 30
