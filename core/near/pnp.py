@@ -337,7 +337,12 @@ def _residuals(camera, P, p, obs, w, jacobian=True):
 CHUNK = 4096
 
 
-def refine_lm(camera, P, p0, obs, w, max_iter: int = 50, tol: float = 1e-12):
+#: LM iteration cap and relative cost-gain tolerance of :func:`refine_lm` (and of both
+#: candidates' refinement in :func:`solve_planar_pose`)
+MAX_ITER, TOL = 50, 1e-12
+
+
+def refine_lm(camera, P, p0, obs, w, max_iter: int = MAX_ITER, tol: float = TOL):
     """Levenberg–Marquardt (eq. 19–24) from ``p0`` (F, 6) for all frames at once
     (in blocks of :data:`CHUNK` frames).
 
@@ -345,9 +350,9 @@ def refine_lm(camera, P, p0, obs, w, max_iter: int = 50, tol: float = 1e-12):
     iteration count per frame."""
     if len(p0) > CHUNK:
         parts = [_refine_lm(camera, P, p0[i:i + CHUNK], obs[i:i + CHUNK], w[i:i + CHUNK],
-                            max_iter, tol) for i in range(0, len(p0), CHUNK)]
+                            max_iter, tol)[:4] for i in range(0, len(p0), CHUNK)]
         return tuple(np.concatenate(x) for x in zip(*parts))
-    return _refine_lm(camera, P, p0, obs, w, max_iter, tol)
+    return _refine_lm(camera, P, p0, obs, w, max_iter, tol)[:4]
 
 
 #: a mirror candidate whose attitude comes this close to its frame's converged first
@@ -360,8 +365,9 @@ def _refine_lm(camera, P, p0, obs, w, max_iter, tol, mirror_of=None):
     the row of its frame's first candidate, else −1; a mirror candidate still being
     refined once that row has converged stops when its attitude is within
     :data:`MERGE_RAD` of it and its position within 1e-3 of the distance (the same
-    minimum: refining it on would only find the first candidate again).  Returns also
-    ``merged`` (F,) bool, the mirror candidates stopped so."""
+    minimum: refining it on would only find the first candidate again).  Returns
+    :func:`refine_lm`'s four arrays and ``merged`` (F,) bool, the mirror candidates
+    stopped so."""
     p = p0.copy()
     F = len(p)
     merged = np.zeros(F, bool)
@@ -419,8 +425,6 @@ def _refine_lm(camera, P, p0, obs, w, max_iter, tol, mirror_of=None):
                      1e-3 * np.linalg.norm(p[q, 3:], axis=-1))
                 active[m[near]] = False
                 merged[m[near]] = True
-    if mirror_of is None:
-        return p, sse, JtJ, iters
     return p, sse, JtJ, iters, merged
 
 
@@ -443,7 +447,7 @@ def _refine_both(camera, P, obs, w, cands):
         o, ww = obs[i:i + n], w[i:i + n]
         mirror_of = np.r_[np.full(n, -1), np.arange(n)]
         p, sse, JtJ, it, mg = _refine_lm(camera, P, p0, np.concatenate([o, o]),
-                                         np.concatenate([ww, ww]), 50, 1e-12, mirror_of)
+                                         np.concatenate([ww, ww]), MAX_ITER, TOL, mirror_of)
         out.append((p[:n], p[n:], sse[:n], sse[n:], JtJ[:n], JtJ[n:], it[:n], it[n:], mg[n:]))
     return tuple(np.concatenate(x) for x in zip(*out))
 
