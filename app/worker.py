@@ -58,6 +58,8 @@ from typing import Any, Callable
 
 import numpy as np
 
+from core.io.child import cpu_seconds, proc_stat, spawn_with_socket
+
 #: set (to the JSON of the worker's arguments) in a bundle's worker process
 WORKER_ENV = "POSEMETER_ACQUISITION_WORKER"
 SEND_S = 0.010          # worker → GUI batch period (at the latest)
@@ -307,8 +309,6 @@ class _Proc:
 
     @classmethod
     def spawn(cls, rig, options: dict):
-        from core.io.child import spawn_with_socket
-
         def command(fd: int):
             argv = [str(fd), json.dumps({"rig": rig, "options": options})]
             if getattr(sys, "frozen", False):
@@ -787,8 +787,6 @@ class WorkerAcquisition:
 def threads_cpu_s() -> dict[str, float]:
     """CPU seconds of every live thread of this process, by thread name (threads of one
     name summed): where the worker's CPU goes, without a profiler's per-call overhead."""
-    from core.io.child import cpu_seconds
-
     out: dict[str, float] = {}
     for t in threading.enumerate():
         if t.native_id is not None:
@@ -798,8 +796,6 @@ def threads_cpu_s() -> dict[str, float]:
 
 def _pid_alive(pid: int) -> bool:
     """Whether process ``pid`` runs (a zombie does not)."""
-    from core.io.child import proc_stat
-
     f = proc_stat(str(pid))
     return bool(f) and f[0] != "Z"
 
@@ -816,8 +812,6 @@ def _wait_pid_gone(pid: int, timeout: float) -> bool:
 
 def _proc_cpu_s(pid: int) -> float:
     """CPU seconds process ``pid`` has used (0 when it is gone)."""
-    from core.io.child import cpu_seconds
-
     return cpu_seconds(str(pid))
 
 
