@@ -10,7 +10,7 @@ the protocol.
 
 Faults (:meth:`inject`): ``silent`` (no answer for n seconds), ``garbage`` (n
 random bytes before the next answer), ``checksum`` (next binary reply with a
-wrong checksum), ``unplug`` (port gone for n seconds: the pty is closed, the link
+wrong checksum and no 0x68 after its head byte), ``unplug`` (port gone for n seconds: the pty is closed, the link
 removed; then a new pty behind the same link).
 """
 
@@ -89,9 +89,17 @@ class FakeInclinometer(PtyTwin):
             for rep in replies:
                 if not rep or self._silent():
                     continue
+                spoiled = None
                 if self.bad_checksum and self.protocol == "bin68" and rep[3] == 0x84:
+                    spoiled = rep[:-1] + bytes([(rep[-1] + 1) & 0xFF])
+                    # only if no byte after its head is a head byte: the parser then counts
+                    # exactly those bytes as garbage (a payload byte 0x68 would be taken for
+                    # a frame start), so the fault's effect is known; else the next reply
+                    if T.HEAD in spoiled[1:]:
+                        spoiled = None
+                if spoiled is not None:
                     self.bad_checksum -= 1
-                    rep = rep[:-1] + bytes([(rep[-1] + 1) & 0xFF])
+                    rep = spoiled
                     self.stats["bad_checksum_sent"] += 1
                 else:
                     self.stats["answered"] += 1
