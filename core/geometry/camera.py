@@ -95,32 +95,39 @@ def load_camera(path) -> PinholeCamera:
 
 
 # --------------------------------------------------------------------------- distortion
+def distort_planes(x, y, dist, jacobian: bool = False) -> tuple:
+    """The Brown–Conrady model on coordinate planes: ideal normalised ``x``, ``y`` (any
+    equal shapes) → distorted ``xd``, ``yd``, and with ``jacobian`` also ``∂xd/∂x``,
+    ``∂xd/∂y`` (= ``∂yd/∂x``) and ``∂yd/∂y``.  The one place of the model; the
+    functions below and the pose solvers' residuals call it."""
+    k1, k2, p1, p2, k3 = (float(v) for v in dist)
+    xx, yy, xy = x * x, y * y, x * y
+    r2 = xx + yy
+    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    xd = x * radial + (2.0 * p1) * xy + p2 * (r2 + 2.0 * xx)
+    yd = y * radial + p1 * (r2 + 2.0 * yy) + (2.0 * p2) * xy
+    if not jacobian:
+        return xd, yd
+    drad = k1 + r2 * (2.0 * k2 + (3.0 * k3) * r2)  # d radial / d r²
+    j01 = 2.0 * xy * drad + (2.0 * p1) * x + (2.0 * p2) * y
+    j00 = radial + 2.0 * xx * drad + (2.0 * p1) * y + (6.0 * p2) * x
+    j11 = radial + 2.0 * yy * drad + (6.0 * p1) * y + (2.0 * p2) * x
+    return xd, yd, j00, j01, j11
+
+
 def distort(xy, dist) -> np.ndarray:
     """Ideal normalised ``(..., 2)`` → distorted normalised ``(..., 2)``."""
-    k1, k2, p1, p2, k3 = np.asarray(dist, float)
-    x, y = xy[..., 0], xy[..., 1]
-    r2 = x * x + y * y
-    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
-    yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
-    return np.stack([xd, yd], axis=-1)
+    return np.stack(distort_planes(xy[..., 0], xy[..., 1], dist), axis=-1)
 
 
 def distort_jacobian(xy, dist) -> tuple[np.ndarray, np.ndarray]:
     """Distorted point and its Jacobian ``∂(x_d, y_d)/∂(x, y)``, shapes ``(..., 2)`` and
     ``(..., 2, 2)``."""
-    k1, k2, p1, p2, k3 = np.asarray(dist, float)
-    x, y = xy[..., 0], xy[..., 1]
-    r2 = x * x + y * y
-    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    drad = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)  # d radial / d r²
-    xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
-    yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
-    J = np.empty(x.shape + (2, 2))
-    J[..., 0, 0] = radial + 2.0 * x * x * drad + 2.0 * p1 * y + 6.0 * p2 * x
-    J[..., 0, 1] = 2.0 * x * y * drad + 2.0 * p1 * x + 2.0 * p2 * y
-    J[..., 1, 0] = 2.0 * x * y * drad + 2.0 * p1 * x + 2.0 * p2 * y
-    J[..., 1, 1] = radial + 2.0 * y * y * drad + 6.0 * p1 * y + 2.0 * p2 * x
+    xd, yd, j00, j01, j11 = distort_planes(xy[..., 0], xy[..., 1], dist, jacobian=True)
+    J = np.empty(xd.shape + (2, 2))
+    J[..., 0, 0] = j00
+    J[..., 0, 1] = J[..., 1, 0] = j01
+    J[..., 1, 1] = j11
     return np.stack([xd, yd], axis=-1), J
 
 

@@ -37,7 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from core.geometry.camera import PinholeCamera, distort_jacobian, undistort_pixels
+from core.geometry.camera import PinholeCamera, distort_planes, undistort_pixels
 from core.geometry.rotation import angle_between, euler_to_matrix, matrix_to_euler
 from core.io.errors import InputError
 from core.io.fileio import json_get, read_json
@@ -270,67 +270,60 @@ def flip_candidate(R, t) -> np.ndarray:
     return (M @ R) * np.array([1.0, 1.0, -1.0])
 
 
-def _columns(p):
-    """Columns 1, 2 and row 3 of ``R`` (eq. 11) and the derivatives of the columns with
-    respect to (α, β, γ), as tuples of (F,) arrays — all a planar target needs."""
-    a, b, g = p[:, 0], p[:, 1], p[:, 2]
-    ca, sa, cb, sb, cg, sg = np.cos(a), np.sin(a), np.cos(b), np.sin(b), np.cos(g), np.sin(g)
-    sbcg, sbsg = sb * cg, sb * sg
-    c1 = (cb * cg, -cb * sg, sb)
-    c2 = (ca * sg + sa * sbcg, ca * cg - sa * sbsg, -sa * cb)
-    zero = np.zeros_like(a)
-    d1 = ((zero, zero, zero),                                   # ∂c1/∂α
-          (-sbcg, sbsg, cb),                                    # ∂c1/∂β
-          (-cb * sg, -cb * cg, zero))                           # ∂c1/∂γ
-    d2 = ((-sa * sg + ca * sbcg, -sa * cg - ca * sbsg, -ca * cb),
-          (sa * cb * cg, -sa * cb * sg, sa * sb),
-          (ca * cg - sa * sbsg, -ca * sg - sa * sbcg, zero))
-    return c1, c2, d1, d2
-
-
 def _residuals(camera, P, p, obs, w, jacobian=True):
     """Pixel residuals ``(F, 2n)`` (zero where masked) and their Jacobian ``(F, 2n, 6)``
-    with respect to ``p = (α, β, γ, t1, t2, t3)``; also the point depths ``(F, n)``.
+    with respect to ``p = (α, β, γ, t1, t2, t3)``.
 
-    Written out element by element for a planar target (``Z = 0``): batched small
-    matrix products through ``einsum`` cost several times more.
+    Written for a planar target (``Z = 0``) on ``(point, frame)`` planes, so that every
+    operation runs along the frames: few operations for the live path's one or two
+    frames a call, long inner loops for a replay's thousands.
     """
-    X, Y = P[None, :, 0], P[None, :, 1]
-    c1, c2, d1, d2 = _columns(p)
-    col = [(c1[i][:, None], c2[i][:, None]) for i in range(3)]
-    x = col[0][0] * X + col[0][1] * Y + p[:, 3:4]
-    y = col[1][0] * X + col[1][1] * Y + p[:, 4:5]
-    z = col[2][0] * X + col[2][1] * Y + p[:, 5:6]
-    iz = 1.0 / np.where(w, z, 1.0)
-    xn = np.stack([x * iz, y * iz], -1)
-    xd, Jd = distort_jacobian(xn, camera.dist)
-    K = camera.K
-    fx, s, fy = K[0, 0], K[0, 1], K[1, 1]
     F, n = w.shape
+    X, Y = P[:, 0, None], P[:, 1, None]                       # (n, 1)
+    R = np.ascontiguousarray(euler_to_matrix(p[:, :3]).transpose(1, 2, 0))   # (3, 3, F)
+    Xc = R[:, None, 0] * X + R[:, None, 1] * Y + p[:, 3:].T[:, None]        # (3, n, F)
+    wt = w.T
+    z = Xc[2]
+    iz = 1.0 / np.where(wt, z, 1.0)
+    x, y = Xc[0] * iz, Xc[1] * iz
+    K = camera.K
+    fx, s, fy, cx, cy = (float(K[0, 0]), float(K[0, 1]), float(K[1, 1]), float(K[0, 2]),
+                         float(K[1, 2]))
+    terms = distort_planes(x, y, camera.dist, jacobian=jacobian)
+    xd, yd = terms[:2]
     r = np.empty((F, n, 2))
-    r[..., 0] = fx * xd[..., 0] + s * xd[..., 1] + K[0, 2] - obs[..., 0]
-    r[..., 1] = fy * xd[..., 1] + K[1, 2] - obs[..., 1]
+    r[..., 0] = (fx * xd + s * yd + cx).T - obs[..., 0]
+    r[..., 1] = (fy * yd + cy).T - obs[..., 1]
     r[~w] = 0.0
     r = r.reshape(F, -1)
     if not jacobian:
-        return r, None, z
-    # d pixel / d xc = K2 · Jd · [[1/z, 0, −xn/z], [0, 1/z, −yn/z]]
-    A00 = (fx * Jd[..., 0, 0] + s * Jd[..., 1, 0]) * iz
-    A01 = (fx * Jd[..., 0, 1] + s * Jd[..., 1, 1]) * iz
-    A10 = fy * Jd[..., 1, 0] * iz
-    A11 = fy * Jd[..., 1, 1] * iz
-    B = ((A00, A01, -(A00 * xn[..., 0] + A01 * xn[..., 1])),
-         (A10, A11, -(A10 * xn[..., 0] + A11 * xn[..., 1])))
-    J = np.empty((F, n, 2, 6))
-    for j in range(3):  # angles: d xc / dθ = ∂c1/∂θ X + ∂c2/∂θ Y
-        dx = [d1[j][i][:, None] * X + d2[j][i][:, None] * Y for i in range(3)]
-        for row in range(2):
-            J[..., row, j] = B[row][0] * dx[0] + B[row][1] * dx[1] + B[row][2] * dx[2]
-    for row in range(2):
-        for i in range(3):
-            J[..., row, 3 + i] = B[row][i]
-    J[~w] = 0.0
-    return r, J.reshape(F, -1, 6), z
+        return r, None
+    J00, J01, J11 = terms[2:]
+    iz = iz * wt                               # masked points: zero rows
+    G = np.empty((2, 6, n, F))                 # d pixel / d (θ1..3, t1..3), as planes
+    B = G[:, 3:]
+    B[0, 0] = (fx * J00 + s * J01) * iz
+    B[0, 1] = (fx * J01 + s * J11) * iz
+    B[1, 0] = (fy * J01) * iz
+    B[1, 1] = (fy * J11) * iz
+    B[:, 2] = -(B[:, 0] * x + B[:, 1] * y)
+    # d Xc / dθ_j = dR/dθ_j (X, Y, 0).  With R = (Rx(α) Ry(β) Rz(γ))ᵀ (eq. 11):
+    # dR/dα = −R[e₁]×, dR/dβ = −R[Rx(α) e₂]×, dR/dγ = −[e₃]× R = −R[Rᵀe₃]×, i.e.
+    # dR/dθ_j = −R[a_j]× with a = e₁, (0, cos α, sin α), R's third row; the first column
+    # of −R[a]× is a₂R₃ − a₃R₂, its second a₃R₁ − a₁R₃ (Rₖ: R's columns)
+    a = np.zeros((3, 3, F))
+    a[0, 0] = 1.0
+    a[1, 1], a[1, 2] = np.cos(p[:, 0]), np.sin(p[:, 0])
+    a[2] = R[2]
+    D0 = a[:, 1, None] * R[None, :, 2] - a[:, 2, None] * R[None, :, 1]     # (j, i, F)
+    D1 = a[:, 2, None] * R[None, :, 0] - a[:, 0, None] * R[None, :, 2]
+    dX = D0[:, :, None] * X + D1[:, :, None] * Y                           # (j, i, n, F)
+    A = G[:, :3]
+    np.multiply(B[:, None, 0], dX[None, :, 0], out=A)
+    A += B[:, None, 1] * dX[None, :, 1]
+    A += B[:, None, 2] * dX[None, :, 2]
+    J = G.transpose(3, 2, 0, 1).reshape(F, 2 * n, 6)
+    return r, J
 
 
 #: frames per block in the vectorised solvers (keeps the working set in cache)
@@ -371,7 +364,7 @@ def _refine_lm(camera, P, p0, obs, w, max_iter, tol, mirror_of=None):
     p = p0.copy()
     F = len(p)
     merged = np.zeros(F, bool)
-    r, J, _ = _residuals(camera, P, p, obs, w)
+    r, J = _residuals(camera, P, p, obs, w)
     sse = np.einsum("fk,fk->f", r, r)
     JtJ = np.matmul(np.swapaxes(J, 1, 2), J)
     g = np.matmul(np.swapaxes(J, 1, 2), r[..., None])[..., 0]
@@ -379,6 +372,7 @@ def _refine_lm(camera, P, p0, obs, w, max_iter, tol, mirror_of=None):
     iters = np.zeros(F, int)
     active = np.isfinite(sse) & np.all(np.isfinite(p), -1)
     eye = np.eye(6)
+    R_done = np.full((F, 3, 3), np.nan) if mirror_of is not None else None
     for _ in range(max_iter):
         idx = np.flatnonzero(active)
         if idx.size == 0:
@@ -391,7 +385,7 @@ def _refine_lm(camera, P, p0, obs, w, max_iter, tol, mirror_of=None):
         except np.linalg.LinAlgError:
             step = -np.einsum("fij,fj->fi", np.linalg.pinv(Aug), g[idx])
         pn = p[idx] + step
-        rn, Jn, _ = _residuals(camera, P, pn, obs[idx], w[idx])
+        rn, Jn = _residuals(camera, P, pn, obs[idx], w[idx])
         ssen = np.einsum("fk,fk->f", rn, rn)
         better = ssen <= sse[idx]
         bi = idx[better]
@@ -414,15 +408,18 @@ def _refine_lm(camera, P, p0, obs, w, max_iter, tol, mirror_of=None):
         conv |= small_step | (lam[idx] > 1e10) | (~np.isfinite(ssen) & ~better)
         active[idx[conv]] = False
         if mirror_of is not None:
+            done = idx[conv]
+            done = done[mirror_of[done] < 0]
+            if done.size:                  # a first candidate's attitude, once it converged
+                R_done[done] = euler_to_matrix(p[done, :3])
             m = idx[~conv]
             m = m[(mirror_of[m] >= 0)]
             m = m[~active[mirror_of[m]]]
+            # the position test first (cheap), the attitude of those within it
+            m = m[np.linalg.norm(p[m, 3:] - p[mirror_of[m], 3:], axis=-1) <
+                  1e-3 * np.linalg.norm(p[mirror_of[m], 3:], axis=-1)]
             if m.size:
-                q = mirror_of[m]
-                near = (angle_between(euler_to_matrix(p[m, :3]), euler_to_matrix(p[q, :3]))
-                        < MERGE_RAD) & \
-                    (np.linalg.norm(p[m, 3:] - p[q, 3:], axis=-1) <
-                     1e-3 * np.linalg.norm(p[q, 3:], axis=-1))
+                near = angle_between(euler_to_matrix(p[m, :3]), R_done[mirror_of[m]]) < MERGE_RAD
                 active[m[near]] = False
                 merged[m[near]] = True
     return p, sse, JtJ, iters, merged
@@ -499,7 +496,7 @@ def solve_planar_pose(camera: PinholeCamera, target: PlanarTarget, uv, *,
         Rl[good], tl[good] = R0, t0
         m = np.maximum(2 * npts[good], 1)
         p_lin = np.concatenate([matrix_to_euler(R0), t0], -1)
-        r_lin, _, _ = _residuals(camera, P, p_lin, g_obs, g_w, jacobian=False)
+        r_lin, _ = _residuals(camera, P, p_lin, g_obs, g_w, jacobian=False)
         rms_lin[good] = np.sqrt(np.einsum("fk,fk->f", r_lin, r_lin) / m)
         if method == "linear":
             Rs, ts, sse_s = R0, t0, rms_lin[good] ** 2 * m
