@@ -129,6 +129,27 @@ def test_too_few_cameras_and_points_behind(rig):
     assert rb.status[0] in (BEHIND, ILL_CONDITIONED) and np.isnan(rb.points).all()
 
 
+
+
+def test_rows_seen_by_too_few_cameras_leave_the_others_unchanged(rig, points):
+    """``locate`` solves only the rows seen by three cameras or more (dark strobe slots
+    and an LED out of view are most rows near the target): mixing such rows into a batch
+    changes nothing of the others, bit for bit, and a batch of them alone is all TOO_FEW."""
+    rng = np.random.default_rng(8)
+    U = rig.project(points) + rng.normal(0, 0.05, (len(points), 4))
+    seen = locate(rig, U)
+    mixed = np.full((3 * len(points), 4), np.nan)
+    where = np.arange(len(points)) * 3 + 1
+    mixed[where] = U
+    mixed[where + 1, :2] = U[:, :2]                   # two cameras: not enough
+    res = locate(rig, mixed)
+    for f in ("points", "status", "n_cams", "residual_px", "sigma_mm_per_px"):
+        assert np.array_equal(getattr(res, f)[where], getattr(seen, f), equal_nan=True), f
+    others = np.setdiff1d(np.arange(len(mixed)), where)
+    assert np.all(res.status[others] == TOO_FEW)
+    assert np.all(np.isnan(res.points[others])) and np.all(np.isnan(res.residual_px[others]))
+    dark = locate(rig, np.full((7, 4), np.nan))
+    assert np.all(dark.status == TOO_FEW) and np.all(dark.n_cams == 0)
 @settings(max_examples=20, deadline=None)
 @given(st.lists(st.floats(-1, 1), min_size=3, max_size=3),
        st.lists(st.floats(-5e4, 5e4), min_size=3, max_size=3))
