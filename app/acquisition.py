@@ -235,18 +235,21 @@ class Acquisition:
     """Rig + engine + pipelines + optional recording; every result goes to ``post``."""
 
     def __init__(self, rig: str | Path | None = None, post: Post | None = None,
-                 queue_batches: int = 25, coalesce: bool = False):
+                 queue_batches: int = 25, coalesce: bool = False,
+                 near_process: bool = False):
         self.cfg = load_rig(rig)
         #: pipeline queue length (batches); beyond it batches are dropped and counted
         self.queue_batches = int(queue_batches)
         #: a pipeline that fell behind takes every waiting batch in one call
         self.coalesce = bool(coalesce)
+        #: the near pipeline runs in a process of its own (devices.pipeline_process)
+        self.near_process = bool(near_process)
         self.rig = Rig(self.cfg)
         self.post = post or (lambda *a, **k: None)
         self.engine = None
         self.far = self.near = None
-        self._pipes: list[_Abandonable] = []
-        self._own_queues: list[QueuedSubscriber] = []
+        self._pipes: list = []          # what has an ``abandon`` flag
+        self._own_queues: list = []     # what has ``name``, ``stats``, ``close(timeout)``
         self.tilt = _TiltHistory()
         self._rec_lock = threading.Lock()
         self.recording: Recording | None = None
@@ -486,16 +489,29 @@ class Acquisition:
                                  "pos_err": pos_err, "att_err_tilt": att_tilt,
                                  "att_err_truth": att_truth})
 
-        npl = NearPipeline(model, self.rig.near_target(), on_result)
-        npl.on_health = lambda h: self.post("health", h.as_dict(), key="near", latest=True)
+        def on_health(h) -> None:
+            self.post("health", h.as_dict(), key="near", latest=True)
 
-        # the pipeline's own thread and queue get the camera's batches only (routed on
-        # the dispatch thread), so the line boards' many batches never fill its queue
-        g = _Abandonable(npl, "near_pipeline")
-        self._pipes.append(g)
-        q = QueuedSubscriber(g, "near_pipeline", max_batches=self.queue_batches,
-                             coalesce=self.coalesce)
-        self._own_queues.append(q)
+        if self.near_process:
+            # its own interpreter: the pose solver's many small numpy calls no longer pay
+            # for this one's threads (devices/pipeline_process.py says how much)
+            from devices.pipeline_process import PipelineProcess
+            npl = PipelineProcess("devices.pipeline:NearPipeline",
+                                  (model, self.rig.near_target()), name="near_pipeline",
+                                  on_result=on_result, on_health=on_health)
+            self._pipes.append(npl)
+            self._own_queues.append(npl)
+            q = npl
+        else:
+            npl = NearPipeline(model, self.rig.near_target(), on_result)
+            npl.on_health = on_health
+            # the pipeline's own thread and queue get the camera's batches only (routed
+            # on the dispatch thread), so the line boards' many batches never fill it
+            g = _Abandonable(npl, "near_pipeline")
+            self._pipes.append(g)
+            q = QueuedSubscriber(g, "near_pipeline", max_batches=self.queue_batches,
+                                 coalesce=self.coalesce)
+            self._own_queues.append(q)
 
         def near(frames) -> None:
             if frames[0].device == cam:

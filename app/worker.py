@@ -121,7 +121,7 @@ class _Worker:
         self.out = _Outbox()
         # the display is not in this interpreter: a pipeline that falls behind for a
         # moment catches up (coalesced batches, 5 s of queue) instead of skipping
-        kw = {"queue_batches": WORKER_QUEUE_BATCHES, "coalesce": True}
+        kw = {"queue_batches": WORKER_QUEUE_BATCHES, "coalesce": True, "near_process": True}
         kw.update(options.get("acquisition", {}))
         self.acq = Acquisition(rig, self.out.post, **kw)
         self.view: set[str] = set()
