@@ -310,6 +310,8 @@ def main(argv=None) -> int:
     w._poll_stats()
     # the recording's writer process lives from Record to Stop: all its CPU is this run's
     rcpu = w.acq.recorder_cpu_s() if hasattr(w.acq, "recorder_cpu_s") else 0.0
+    # ... and the pipelines' own processes live from Start to Stop
+    pcpu = w.acq.pipeline_cpu_s() if hasattr(w.acq, "pipeline_cpu_s") else 0.0
     st = w.acq.stats()
     eng = st.get("engine", {})
     skipped_b = sum(int(v) for k, v in eng.items()
@@ -347,6 +349,8 @@ def main(argv=None) -> int:
              f", worker process {wcpu:.1f} s ({100 * wcpu / run_s:.0f} % of one core)")
           + (f", twins' process {tcpu:.1f} s ({100 * tcpu / run_s:.0f} % of one core)"
              if tcpu > 0 else "")
+          + (f", near pipeline's process {pcpu:.1f} s ({100 * pcpu / run_s:.0f} % of one core)"
+             if pcpu > 0 else "")
           + (f", recorder's process {rcpu:.1f} s ({100 * rcpu / run_s:.0f} % of one core)"
              if rcpu > 0 else ""))
     wst = getattr(w.acq, "_worker_stats", None) or {}

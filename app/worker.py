@@ -199,6 +199,8 @@ class _Worker:
         return {"acq": st, "running": self.acq.running, "twin_pids": _twin_pids(self.acq),
                 "recording": None if rec is None else rec.path,
                 "recorder_pid": getattr(getattr(rec, "rec", None), "pid", None),
+                "pipeline_pids": [q.popen.pid for q in getattr(self.acq, "_own_queues", [])
+                                  if getattr(q, "popen", None) is not None],
                 "worker": {"cpu_s": r.user + r.system, **self.out.stats,
                            "threads_cpu_s": threads_cpu_s()}}
 
@@ -468,6 +470,7 @@ class WorkerAcquisition:
         self.pid: int | None = None
         self.twin_pids: list[int] = []
         self.recorder_pid: int | None = None     # the recording's writer process, while recording
+        self.pipeline_pids: list[int] = []       # pipelines in processes of their own, running
         self._reader: threading.Thread | None = None
         self._ids = itertools.count(1)
         self._replies: dict[int, tuple] = {}
@@ -597,6 +600,7 @@ class WorkerAcquisition:
             if "twin_pids" in payload:           # a simulator started again: its new pid
                 self.twin_pids = list(payload["twin_pids"])
             self.recorder_pid = payload.get("recorder_pid")
+            self.pipeline_pids = list(payload.get("pipeline_pids") or [])
             return
         if kind == "frame":
             dev, counter, th, td, k, data, meta = payload
@@ -778,6 +782,11 @@ class WorkerAcquisition:
     def recorder_cpu_s(self) -> float:
         """CPU seconds of the recording's writer process so far (0 when not recording)."""
         return _proc_cpu_s(self.recorder_pid) if self.recorder_pid else 0.0
+
+    def pipeline_cpu_s(self) -> float:
+        """CPU seconds of the worker's pipeline processes (the near pipeline's,
+        ``devices.pipeline_process``) while they run; they start and end with the engine."""
+        return sum(_proc_cpu_s(p) for p in self.pipeline_pids)
 
     def describe(self) -> dict[str, Any]:
         return {"name": self.cfg.name, "path": self.cfg.path, "simulated": self.simulated,

@@ -109,7 +109,9 @@ class PipelineProcess:
         imgs = [f for f in frames if f.kind == "image"]
         if not imgs:
             return
-        if self.fault is not None or self.abandon:
+        if self.abandon:                 # closing: the rest is not wanted (as _Abandonable)
+            return
+        if self.fault is not None:
             self.stats["dropped_batches"] += 1
             self.stats["dropped_items"] += len(imgs)
             return
