@@ -1,14 +1,16 @@
 """A camera-frames pipeline in a process of its own: :class:`PipelineProcess` (issue 13).
 
-Why: the near pipeline's pose solver is about thirteen Levenberg–Marquardt iterations of
-small numpy operations a frame.  In the acquisition's interpreter it shares one GIL with
-a dozen threads (device readers, the dispatcher, the far pipeline, the recording's
-sink) that each take it hundreds of times a second, and every hand-over costs the
-solver's thread CPU as well as time: one solve of the default rig's near frames took
-3.8 ms of thread CPU alone, 7.0 ms beside six threads waking every millisecond and
-18 ms beside three busy ones (``docs/benchmarks.md``, "sixth pass").  At the hand-over,
-where the far pipeline still runs, the near results then fell a few hundred ms behind.
-In a child process the pipeline has a GIL and an interpreter of its own.
+Why: the near pipeline is the worker's heaviest (5–7 ms of CPU for a frame with the
+LEDs lit: the pose solver's ~13 Levenberg–Marquardt iterations of small numpy
+operations).  In the acquisition's interpreter it shares one GIL with a dozen threads
+(device readers, the dispatcher, the far pipeline, the recording's sink) that each take
+it hundreds of times a second: its results then wait for the GIL as well as for the CPU.
+Fed at 60 fps beside seven such threads, its frame → result time was 9 / 78 ms (median
+/ p99) on a thread of their interpreter and 7 / 25 ms in a process of its own, for about
+the same CPU (``python benchmarks/run.py near_live``).  In the worker without a window,
+recording the default rig for 60 s, the latency p99 of all results (device time → the
+result leaving the worker) was 133–436 ms in four runs before and 51–57 ms in three after
+(``docs/benchmarks.md``, "sixth pass").
 
 Frames: each image is copied into a shared-memory ring (:class:`devices.shmring.ShmRing`,
 slot ``k % slots`` for the ``k``-th image sent; 0.9 MB, ~0.1 ms) and the socket carries
