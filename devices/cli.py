@@ -103,7 +103,8 @@ def _near_pipeline(rig, eng, rec, errors: list, tilt_names: list):
     """Pose from the area camera when its model is known: ``results/near_pose``; truth
     (simulated rig) in ``reference/near_pose``; the tilt sensor's pitch and roll in
     ``reference/near_pose_tilt`` (the paper's §5.2 comparison)."""
-    from devices.pipeline import NEAR_UNITS, NearPipeline, area_cameras, near_solved, near_truth
+    from devices.pipeline import NEAR_UNITS, area_cameras, near_solved, near_truth
+    from devices.pipeline_process import PipelineProcess
 
     cams = area_cameras(rig)
     model = rig.area_camera_model()
@@ -125,12 +126,16 @@ def _near_pipeline(rig, eng, rec, errors: list, tilt_names: list):
             errors.append((np.column_stack([res["X"], res["Y"], res["Z"]]) - c,
                            np.column_stack([res["pitch"], res["yaw"], res["roll"]]) - e))
 
-    npl = NearPipeline(model, rig.near_target(), on_result)
+    # in a process of its own, as in the GUI's worker (devices/pipeline_process.py), fed
+    # the camera's batches only (routed here, on the dispatch thread)
+    npl = PipelineProcess("devices.pipeline:NearPipeline", (model, rig.near_target()),
+                          name="near", on_result=on_result)
+
     def near(frames) -> None:
         if frames[0].device in cams:
             npl(frames)
 
-    eng.subscribe(near, own_thread=True)
+    eng.subscribe(near)
 
     if rec is not None and tilt_names:
         def tilt_ref(frames) -> None:
@@ -146,7 +151,8 @@ def _near_pipeline(rig, eng, rec, errors: list, tilt_names: list):
 def _near_summary(npl, errors: list) -> dict | None:
     if npl is None:
         return None
-    out: dict = dict(npl.stats)
+    # the pipeline's own counters, and the process's (batches, merged, dropped_items)
+    out: dict = {k.removeprefix("pipeline."): v for k, v in npl.stats.items()}
     if errors:
         p = np.concatenate([x[0] for x in errors])
         a = np.concatenate([x[1] for x in errors])
@@ -239,7 +245,11 @@ def _run(args: argparse.Namespace) -> int:
             if cfg.raw.get("beams"):
                 from devices.rig_beams import BeamsLive
                 beams_live = BeamsLive(rig, eng, sink, rig.calibration_records())
-            _run_engine(eng, args.seconds)
+            try:
+                _run_engine(eng, args.seconds)
+            finally:
+                if near is not None:        # its last results, before the recording ends
+                    near.close(10.0)
             if sink is not None:
                 sink.close()
                 if sink.error is not None:
