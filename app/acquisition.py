@@ -496,9 +496,13 @@ class Acquisition:
             # its own interpreter: the pose solver's many small numpy calls no longer pay
             # for this one's threads (devices/pipeline_process.py says how much)
             from devices.pipeline_process import PipelineProcess
+            def on_fault(message: str) -> None:
+                self.post("event", _app_event(f"{message}: no near-segment results until "
+                                              "the next Start", "error"))
+
             npl = PipelineProcess("devices.pipeline:NearPipeline",
                                   (model, self.rig.near_target()), name="near_pipeline",
-                                  on_result=on_result, on_health=on_health)
+                                  on_result=on_result, on_health=on_health, on_fault=on_fault)
             self._pipes.append(npl)
             self._own_queues.append(npl)
             q = npl

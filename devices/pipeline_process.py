@@ -65,19 +65,21 @@ class PipelineProcess:
     this object (a ``frames`` subscriber of the engine, called on the dispatch thread).
 
     ``on_result(result)`` and ``on_health(health)`` are called on this object's reader
-    thread.  ``name``, ``stats`` (``batches``, ``merged``, ``dropped_batches``,
+    thread, ``on_fault(message)`` once if the child ends unasked (no results after that).  ``name``, ``stats`` (``batches``, ``merged``, ``dropped_batches``,
     ``dropped_items`` as :class:`devices.engine.QueuedSubscriber` counts them, plus the
     pipeline's own counters under ``pipeline.``), :attr:`abandon` and :meth:`close` are
     what the acquisition's own queues have."""
 
     def __init__(self, factory: str, args: tuple = (), kwargs: dict | None = None, *,
                  name: str, on_result: Callable[[dict], None] | None = None,
-                 on_health: Callable[[Any], None] | None = None, slots: int = RING_SLOTS,
+                 on_health: Callable[[Any], None] | None = None,
+                 on_fault: Callable[[str], None] | None = None, slots: int = RING_SLOTS,
                  nice: int = 0):
         from core.io.child import spawn_with_socket
 
         self.name = name
-        self.on_result, self.on_health = on_result, on_health
+        self.on_result, self.on_health, self.on_fault = on_result, on_health, on_fault
+        self._closing = False
         self.slots = int(slots)
         self.stats: Counter[str] = Counter()
         self.abandon = False
@@ -188,13 +190,19 @@ class PipelineProcess:
     def _died(self) -> None:
         if self.fault is None:
             code = self.popen.poll()
-            self.fault = (f"the {self.name} process ended"
+            self.fault = (f"the {self.name.replace('_', ' ')} process ended"
                           + (f" (exit code {code})" if code is not None else ""))
+            if self.on_fault is not None and not self._closing:
+                try:
+                    self.on_fault(self.fault)
+                except Exception as exc:
+                    self.last_error = f"{type(exc).__name__}: {exc}"
 
     def close(self, timeout: float) -> bool:
         """Finish the frames sent (all of them, or none with :attr:`abandon`), at most
         ``timeout`` s; True when the child finished in time.  The ring is released."""
         ok = False
+        self._closing = True
         try:
             with self._lock:
                 self.conn.send(("close", bool(self.abandon)))

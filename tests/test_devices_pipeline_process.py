@@ -102,7 +102,8 @@ def test_a_new_image_size_gets_a_new_ring(near):
 
 def test_a_dead_child_is_reported_and_its_frames_counted(near):
     frames, model, target = near
-    p = PipelineProcess(FACTORY, (model, target), name="near")
+    faults = []
+    p = PipelineProcess(FACTORY, (model, target), name="near", on_fault=faults.append)
     p.popen.kill()
     p.popen.wait()
     end = time.monotonic() + 5.0
@@ -110,6 +111,7 @@ def test_a_dead_child_is_reported_and_its_frames_counted(near):
         p(frames[:1])
         time.sleep(0.05)
     assert p.fault is not None and "near process ended" in p.fault
+    assert faults == [p.fault]                       # said once, to the acquisition
     n = p.stats["dropped_items"]
     p(frames[:2])
     assert p.stats["dropped_items"] == n + 2
