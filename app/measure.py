@@ -109,6 +109,7 @@ class EventTimes:
         ev = np.array([(a, b) for a, b, _ in self.events]) if self.events else np.zeros((0, 2))
         labels = [lab for _, _, lab in self.events]
         by: dict[str, list[float]] = {}
+        at: dict[str, list[float]] = {}
         gaps = np.diff(ticks) - tick_s
         busy_total = 0.0
         for k in np.flatnonzero(gaps > stall_s):
@@ -128,9 +129,11 @@ class EventTimes:
                 best = f"mostly waiting ({best} the longest)" if best_d > 0 else best
             busy_total += busy
             by.setdefault(best, []).append((b - a) * 1e3)
-        lines = ["stalls by what ran in them (count, longest ms):"]
+            at.setdefault(best, []).append(a - ticks[0])
+        lines = ["stalls by what ran in them (count, longest ms; when, s after Start):"]
         for lab, v in sorted(by.items(), key=lambda kv: -len(kv[1])):
-            lines.append(f"  {len(v):4d}  {max(v):6.0f}  {lab}")
+            when = " ".join(f"{x:.1f}" for x in at[lab][:8])
+            lines.append(f"  {len(v):4d}  {max(v):6.0f}  {lab}  (at {when})")
         dur: dict[str, list[float]] = {}
         cpu: dict[str, float] = {}
         for (a, b, lab), c in zip(self.events, self.cpu):

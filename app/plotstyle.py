@@ -50,6 +50,10 @@ def steady_axes(p: pg.PlotItem) -> None:
 #: the time axis of a live plot moves in steps of about this fraction of its span
 #: (its tick labels are redrawn when it moves, not at every display frame)
 X_STEP_FRACTION = 1 / 25
+#: a live time axis spans at least this (s): while the data's span grew from nothing its
+#: step changed every few frames, and every change re-laid out and re-lettered each
+#: plot's axes — 80–100 ms GUI-thread stalls in the first second after Start (issue 13)
+MIN_X_SPAN_S = 10.0
 #: the y range leaves this much room (fraction of the data's span) above and below
 Y_PAD = 0.12
 
@@ -146,9 +150,11 @@ class Follow:
                 v.blockLink(False)
 
     def follow_x(self, lo: float, hi: float, alone: bool = False) -> bool:
-        """A time axis: ``[lo, hi]`` widened to whole steps."""
+        """A time axis: ``[lo, hi]`` widened to whole steps, and to at least
+        :data:`MIN_X_SPAN_S`."""
         if not (np.isfinite(lo) and np.isfinite(hi)):
             return False
+        hi = max(hi, lo + MIN_X_SPAN_S)
         step = nice_step(max(hi - lo, 1e-3))
         a, b = np.floor(lo / step) * step, np.ceil(hi / step) * step
         if b <= a:
