@@ -235,6 +235,7 @@ class Dashboard(QWidget):
         self.live = LiveCurves(views)
         for vb in views + [self.vb_z]:
             self.live.add_view(vb)
+        self.live.follow(0.0, 0.0)     # the first time range, laid out before any data
 
         # one column per error (its unit in the header), one row per statistic: four
         # short rows leave the height to the plots
@@ -358,6 +359,7 @@ class Dashboard(QWidget):
         self.health = {}
         self._show_health()
         self.reset_stats()
+        self.live.follow(0.0, 0.0)     # the axes of a new run laid out before its data
         self._stale |= {"pos", "att", "tilt"}
 
     def _reference_changed(self) -> None:

@@ -154,7 +154,7 @@ class Follow:
         :data:`MIN_X_SPAN_S`."""
         if not (np.isfinite(lo) and np.isfinite(hi)):
             return False
-        hi = max(hi, lo + MIN_X_SPAN_S)
+        hi = max(hi, np.floor(lo) + MIN_X_SPAN_S)    # [0, 10] from 0.3 s on, as preset
         step = nice_step(max(hi - lo, 1e-3))
         a, b = np.floor(lo / step) * step, np.ceil(hi / step) * step
         if b <= a:
