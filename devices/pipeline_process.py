@@ -88,7 +88,8 @@ class PipelineProcess:
         self._ring = None
         self._k = 0
         self._lock = threading.Lock()          # the socket's sends (dispatch thread, close)
-        self._retired: list = []              # rings replaced, until the child has the next
+        self._retired: list = []              # rings replaced, until the child has a newer one
+        self._ring_seq: dict[str, int] = {}   # ring name → order of creation
         self._done = threading.Event()
         self.popen, self.conn = spawn_with_socket(
             lambda fd: ([sys.executable, "-m", "devices.pipeline_process", str(fd)], {}), nice)
@@ -143,8 +144,9 @@ class PipelineProcess:
         old = self._ring
         ring = ShmRing(self.slots, tuple(shape), dtype)
         with self._lock:
+            self._ring_seq[ring.name] = len(self._ring_seq)
             self.conn.send(("ring", ring.name, self.slots, tuple(shape), np.dtype(dtype).str))
-            if old is not None:       # its name goes once the child has the new one
+            if old is not None:       # its name goes once the child has a newer one
                 self._retired.append(old)
         self._ring = ring
         return ring
@@ -168,19 +170,20 @@ class PipelineProcess:
                     if health is not None and self.on_health is not None:
                         self.on_health(health)
                 except Exception as exc:          # a callback's error: counted, as a queue does
-                    self.stats["errors"] += 1
+                    self.stats["callback_errors"] += 1
                     self.last_error = f"{type(exc).__name__}: {exc}"
-            elif op == "attached":     # the child maps the new ring: the old names can go
+            elif op == "attached":     # the child maps this ring: the older names can go
                 with self._lock:
-                    old, self._retired = self._retired, []
+                    k = self._ring_seq.get(msg[1], -1)
+                    old = [r for r in self._retired if self._ring_seq[r.name] < k]
+                    self._retired = [r for r in self._retired if r not in old]
                 for r in old:
                     r.close()
             elif op == "closed":
                 self._take_stats(msg[1])
                 self._done.set()
                 return
-            elif op == "error":
-                self.stats["errors"] += 1
+            elif op == "error":               # counted by the child (its "errors")
                 self.last_error = f"{msg[1]}: {msg[2]}"
 
     def _take_stats(self, stats: dict) -> None:
@@ -276,8 +279,14 @@ def serve(conn) -> int:
                     pending.extend(msg[1])
                     calls += 1
                 elif msg[0] == "ring":  # a new image size: the frames before it first
-                    next_ring = ShmRing.attach(msg[1], msg[2], tuple(msg[3]), np.dtype(msg[4]))
-                    conn.send(("attached", msg[1]))
+                    try:
+                        next_ring = ShmRing.attach(msg[1], msg[2], tuple(msg[3]),
+                                                   np.dtype(msg[4]))
+                        conn.send(("attached", msg[1]))
+                    except OSError as exc:   # its frames are then lost, and counted
+                        next_ring = None
+                        stats["errors"] += 1
+                        conn.send(("error", type(exc).__name__, f"ring {msg[1]}: {exc}"))
                     if pending:
                         break
                     ring, next_ring = next_ring, None

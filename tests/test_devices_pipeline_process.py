@@ -91,13 +91,16 @@ def test_a_new_image_size_gets_a_new_ring(near):
     frames, model, target = near
     got = []
     p = PipelineProcess(FACTORY, (model, target), name="near", on_result=got.append)
-    p(frames[:3])
-    small = [f._replace(data=f.data[:360, :640].copy()) for f in frames[3:6]]
-    p(small)                              # LEDs cut off: no ring, counted, no crash
-    p(frames[6:9])
+    # sizes changing faster than the child attaches the rings: each ring's name must stay
+    # until the child has mapped it (a race the full suite once lost)
+    for j in range(4):
+        p(frames[6 * j:6 * j + 3])
+        p([f._replace(data=f.data[:360, :640].copy())      # LEDs cut off: no ring, counted
+           for f in frames[6 * j + 3:6 * j + 6]])
     assert p.close(10.0)
-    assert p.stats["pipeline.frames"] == 9 and p.stats.get("errors", 0) == 0
-    assert len(_joined(got)["frame"]) == 9 - p.stats["pipeline.no_ring"]
+    assert p.stats["pipeline.frames"] == 24 and p.stats.get("errors", 0) == 0
+    assert p.stats.get("dropped_items", 0) == 0
+    assert len(_joined(got)["frame"]) == 24 - p.stats["pipeline.no_ring"] >= 12
 
 
 def test_a_dead_child_is_reported_and_its_frames_counted(near):
