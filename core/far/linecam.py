@@ -400,23 +400,13 @@ def locate(rig: LineRig, U, method: str = "ml", iterations: int = 1,
     # only rows seen by three cameras or more are solved (the others are TOO_FEW
     # whatever their numbers): dark strobe slots and an LED out of view cost nothing
     use = np.flatnonzero(ncam >= 3)
-    Uu = U if use.size == N else U[use]
-    n = len(Uu)
-    Pu, sigma_u, resid_u, det_u, rng_u = (np.empty((n, 3)), np.empty(n), np.empty(n),
-                                          np.empty(n), np.empty(n))
-    behind_u = np.empty(n, bool)
+    P, sigma, resid = np.full((N, 3), np.nan), np.full(N, np.nan), np.full(N, np.nan)
+    det, rng_, behind = np.full(N, np.nan), np.full(N, np.nan), np.zeros(N, bool)
     with np.errstate(invalid="ignore", divide="ignore"):   # unseen rows of a block: NaN
-        for s in range(0, n, _BLOCK):
-            sl = slice(s, min(n, s + _BLOCK))
-            (Pu[sl], sigma_u[sl], resid_u[sl], det_u[sl], rng_u[sl],
-             behind_u[sl]) = _locate_block(rig, Uu[sl], method, iterations)
-    if use.size == N:
-        P, sigma, resid, det, rng_, behind = Pu, sigma_u, resid_u, det_u, rng_u, behind_u
-    else:
-        P, sigma, resid = np.full((N, 3), np.nan), np.full(N, np.nan), np.full(N, np.nan)
-        det, rng_, behind = np.full(N, np.nan), np.full(N, np.nan), np.zeros(N, bool)
-        P[use], sigma[use], resid[use] = Pu, sigma_u, resid_u
-        det[use], rng_[use], behind[use] = det_u, rng_u, behind_u
+        for s in range(0, len(use), _BLOCK):
+            rows = use[s:s + _BLOCK]
+            (P[rows], sigma[rows], resid[rows], det[rows], rng_[rows],
+             behind[rows]) = _locate_block(rig, U[rows], method, iterations)
     status = np.full(N, OK, dtype=np.int8)
     with np.errstate(invalid="ignore"):
         bad_cond = ~(np.isfinite(sigma) & (det > 0) & (sigma <= max_rel_sigma_per_px * rng_))
