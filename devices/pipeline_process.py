@@ -65,7 +65,8 @@ class PipelineProcess:
     this object (a ``frames`` subscriber of the engine, called on the dispatch thread).
 
     ``on_result(result)`` and ``on_health(health)`` are called on this object's reader
-    thread, ``on_fault(message)`` once if the child ends unasked (no results after that).  ``name``, ``stats`` (``batches``, ``merged``, ``dropped_batches``,
+    thread, ``on_fault(message)`` once if the child ends unasked (no results after
+    that).  ``name``, ``stats`` (``batches``, ``merged``, ``dropped_batches``,
     ``dropped_items`` as :class:`devices.engine.QueuedSubscriber` counts them, plus the
     pipeline's own counters under ``pipeline.``), :attr:`abandon` and :meth:`close` are
     what the acquisition's own queues have."""
@@ -333,15 +334,9 @@ def _process(pipe, ring, pending, calls, stats, conn, counters) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    import signal
-    from multiprocessing.connection import Connection
-    signal.signal(signal.SIGINT, signal.SIG_IGN)      # the parent decides when it ends
-    argv = sys.argv[1:] if argv is None else argv
-    if len(argv) != 1 or not argv[0].isdigit():
-        print("usage: python -m devices.pipeline_process FD  (started by PipelineProcess)",
-              file=sys.stderr)
-        return 2
-    return serve(Connection(int(argv[0])))
+    from core.io.child import child_main
+    return child_main(serve, "python -m devices.pipeline_process FD  (started by "
+                      "PipelineProcess)", argv)
 
 
 if __name__ == "__main__":

@@ -17,6 +17,7 @@ from __future__ import annotations
 import os
 import socket
 import subprocess
+import sys
 from typing import Callable
 
 #: the directory that holds ``core/``, ``app/``, ``devices/``
@@ -58,6 +59,22 @@ def spawn_with_socket(command: Callable[[int], tuple[list[str], dict[str, str]]]
         except (AttributeError, OSError):
             pass
     return popen, Connection(a.detach())
+
+
+def child_main(serve: Callable, usage: str, argv: list[str] | None = None) -> int:
+    """The child's side of :func:`spawn_with_socket`: ``argv`` (default ``sys.argv[1:]``)
+    is the one descriptor number ``FD``; returns ``serve(connection)``, or 2 with
+    ``usage`` on standard error.  Ctrl-C in a terminal reaches the whole process group,
+    so the child ignores it: its parent decides when it ends (a parent that dies ends
+    the socket)."""
+    import signal
+    from multiprocessing.connection import Connection
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    argv = sys.argv[1:] if argv is None else argv
+    if len(argv) != 1 or not argv[0].isdigit():
+        print(f"usage: {usage}", file=sys.stderr)
+        return 2
+    return serve(Connection(int(argv[0])))
 
 
 def proc_stat(which: str) -> list[str] | None:

@@ -405,17 +405,9 @@ def serve(conn) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    import signal
-    from multiprocessing.connection import Connection
-    # Ctrl-C in a terminal reaches the whole process group: the parent decides when the
-    # recording ends (it sends "close"), a parent that dies ends the socket
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    argv = sys.argv[1:] if argv is None else argv
-    if len(argv) != 1 or not argv[0].isdigit():
-        print("usage: python -m core.session.recorder_process FD  (started by RecorderProcess)",
-              file=sys.stderr)
-        return 2
-    return serve(Connection(int(argv[0])))
+    from core.io.child import child_main
+    return child_main(serve, "python -m core.session.recorder_process FD  (started by "
+                      "RecorderProcess)", argv)
 
 
 if __name__ == "__main__":
