@@ -36,6 +36,15 @@ from core.system_a.spots import SpotTracker
 ID_CHECK_RAD = 0.01
 
 
+def _image_shape(record) -> tuple[int, int] | None:
+    """(H, W) of a calibration record's ``image_size`` [W, H], or None."""
+    try:
+        w, h = (int(x) for x in record["image_size"])
+    except (TypeError, KeyError, ValueError):
+        return None
+    return (h, w) if w > 0 and h > 0 else None
+
+
 class BeamsPipeline:
     def __init__(self, rig: Mapping, calibrations: Mapping[str, Mapping],
                  on_result: Callable[[dict], None] | None = None, method: str = "optimal"):
@@ -47,7 +56,10 @@ class BeamsPipeline:
         self.cameras: dict[str, list[int]] = {}
         for k in range(1, 5):
             self.cameras.setdefault(rig["spots"][str(k)], []).append(k)
-        self.trackers = {cam: SpotTracker({k: start[str(k)] for k in ids})
+        # the image size of the calibration, when it says: the trackers' walls are built
+        # now, not in the first frames (tens of ms a camera, issue 13)
+        self.trackers = {cam: SpotTracker({k: start[str(k)] for k in ids},
+                                          shape=_image_shape(calibrations.get(cam)))
                          for cam, ids in self.cameras.items()}
         self._last: dict[str, int] = {}          # counter of each camera's last measured frame
         self._searched: list[tuple[int, str]] = []    # (set, camera) found by a full search

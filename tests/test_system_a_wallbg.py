@@ -4,8 +4,11 @@ was the tracker's start-up cost at 100 fps)."""
 
 import cv2
 import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from core.system_a.wallbg import StaticWall
+from core.system_a.spots import SpotTracker
+from core.system_a.wallbg import StaticWall, squares_to_boxes
 
 H, W = 96, 128
 SPOTS = np.array([[30.0, 40.0], [90.0, 60.0]])
@@ -73,3 +76,41 @@ def test_a_model_made_in_place_equals_the_plain_formula():
     B, F, light, ok = _reference_model(w)
     assert w._B.dtype == np.float32 and w._F.dtype == np.float32
     assert np.array_equal(w._B, B) and np.array_equal(w._F, F) and np.array_equal(w._light, light)
+
+
+def _cc_boxes(mask):
+    n, _, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    return sorted((int(y), int(y + h), int(x), int(x + w)) for x, y, w, h, _ in stats[1:n])
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 40), st.integers(1, 9), st.integers(0, 50),
+                          st.integers(1, 9)), min_size=0, max_size=12))
+def test_the_boxes_of_the_squares_are_the_connected_components_bounding_boxes(rects):
+    # the union of the squares as a pixel mask, labelled by OpenCV (8-connectivity),
+    # against the groups of touching rectangles — edge, corner, overlap, or apart
+    squares = [(v, v + h, u, u + w) for v, h, u, w in rects]
+    mask = np.zeros((60, 70), bool)
+    for v0, v1, u0, u1 in squares:
+        mask[v0:v1, u0:u1] = True
+    assert sorted(squares_to_boxes(squares)) == _cc_boxes(mask)
+
+
+def test_the_boxes_after_learning_are_those_of_the_pixels_still_short_of_samples():
+    rng = np.random.default_rng(5)
+    w = StaticWall((H, W))
+    for f in _frames(16, seed=2):
+        w.learn(f, SPOTS + rng.normal(0, 4, SPOTS.shape), R)
+    assert sorted(w.boxes) == _cc_boxes(w.count < w.n_learn)
+
+
+def test_a_tracker_told_the_image_size_has_its_wall_before_the_first_frame():
+    tr = SpotTracker({1: (30.0, 40.0)}, shape=(H, W))
+    assert tr.wall is not None and tr.wall.shape == (H, W) and tr.wall.frames == 0
+    # a camera that sends another size: the unused wall is built again for it
+    vv, uu = np.mgrid[:80, :100]
+    spot = 90 * np.exp(-((uu - 31.2) ** 2 + (vv - 40.6) ** 2) / (2 * 2.5 ** 2))
+    f = (70 + np.random.default_rng(1).normal(0, 2, (80, 100)) + spot).astype(np.uint8)
+    det = tr.update(f)
+    assert np.allclose(det.uv[0], (31.2, 40.6), atol=0.2)
+    assert tr.wall.shape == (80, 100) and tr.wall.frames == 1

@@ -123,11 +123,14 @@ class SpotTracker:
     first frame).  ``wall``: a :class:`StaticWall` already learned (e.g. by a first pass
     over the same frames), else one is learned as the frames come; ``marks`` (M, 2) px
     and ``mark_response`` (M,): fixed marks already known (as :attr:`marks` of another
-    tracker on the same camera, and their search responses).
+    tracker on the same camera, and their search responses).  ``shape``: the frames'
+    (H, W) when known, to build the wall now rather than at the first frame (its
+    full-frame arrays cost tens of ms to make: a live consumer pays that before Start).
     """
 
     def __init__(self, start: dict, params: SpotParams = SpotParams(), noise: float | None = None,
-                 wall: StaticWall | None = None, marks=None, mark_response=None):
+                 wall: StaticWall | None = None, marks=None, mark_response=None,
+                 shape: tuple[int, int] | None = None):
         self.ids = tuple(start)
         self.params = params
         self.noise = noise
@@ -137,6 +140,8 @@ class SpotTracker:
             np.asarray(mark_response, float).reshape(-1)     # unknown response: always skipped
         self.frames = 0
         self.full_searches = 0
+        if wall is None and shape is not None and params.static_wall:
+            wall = StaticWall(tuple(int(x) for x in shape))
         self.wall: StaticWall | None = wall
         self.corrected = 0                   # spot fits made on flat-fielded windows
 
@@ -161,6 +166,11 @@ class SpotTracker:
         undo = (self.noise, self.marks, self._mark_resp, self.full_searches, self.corrected)
         if self.noise is None:
             self.noise = estimate_noise(img)
+        if self.wall is not None and self.wall.shape != img.shape:
+            if self.wall.frames:
+                raise ValueError(f"a frame of shape {img.shape}; this tracker's wall was "
+                                 f"learned from frames of {self.wall.shape}")
+            self.wall = None                # built for a size the camera does not send
         if self.wall is None and self.params.static_wall:
             self.wall = StaticWall(img.shape)
         P = self.params

@@ -35,12 +35,29 @@ class StaticWall:
     def __init__(self, shape, n_learn: int = 16, n_min: int = 6, smooth_px: float = 12.0):
         H, W = shape
         self.shape = (H, W)
-        self.sum = np.zeros((H, W), np.float32)
-        self.count = np.zeros((H, W), np.uint16)
+        # every full-frame array is made and written here, once: the first write of a
+        # fresh array pays its page faults (≈ 20 ms per 5 MB array at 1280×1024), and
+        # paid in the first frames of a live run they made the tracker fall 0.4 s behind
+        # at 100 fps (issue 13).  A tracker given the image size builds its wall before
+        # the first frame.
+        self.sum = np.empty((H, W), np.float32)
+        self.count = np.empty((H, W), np.uint16)
+        self.sum.fill(0)
+        self.count.fill(0)
+        self._B = np.empty((H, W), np.float32)
+        self._F = np.empty((H, W), np.float32)
+        self._light = np.empty((H, W), np.float32)
+        self._ok = np.empty((H, W), bool)
+        self._bad = np.empty((H, W), bool)
+        self._okf = np.empty((H, W), np.float32)
+        self._cnt1 = np.empty((H, W), np.uint16)
+        for a in (self._B, self._F, self._light, self._ok, self._bad, self._okf, self._cnt1):
+            a.fill(0)
         self.n_learn, self.n_min, self.smooth_px = n_learn, n_min, smooth_px
         self.frames = 0
         self.boxes: list[tuple[int, int, int, int]] = []     # (v0, v1, u0, u1) still learning
-        self._B = self._F = self._ok = self._light = None
+        self._squares: list[tuple[int, int, int, int]] = []  # (v0, v1, u0, u1) left out so far
+        self._built = False                  # the model arrays hold a model
         self._dirty = True
         self._model_frames = 0               # whole frames in the model (see learn)
 
@@ -62,13 +79,14 @@ class StaticWall:
                 if u0 < u1 and v0 < v1:
                     self.sum[v0:v1, u0:u1] -= img[v0:v1, u0:u1]
                     self.count[v0:v1, u0:u1] -= 1
+                    self._squares.append((v0, v1, u0, u1))
             self.frames += 1
             # the model is a full-frame pass (≈ 10–16 ms at 1280×1024): made again when its
             # frames have grown by half, and at the last whole frame — not at every frame
             # (frames n_min … n_learn cost 12–18 ms each instead of 2: the tracker's start-up
             # backlog at 100 fps, issue 13); meanwhile a window is corrected with the model of
             # at least 2/3 of the frames
-            if (self._B is None or self.frames >= 1.5 * self._model_frames
+            if (not self._built or self.frames >= 1.5 * self._model_frames
                     or self.frames == self.n_learn):
                 self._dirty = True
             if self.frames == self.n_learn:
@@ -93,27 +111,19 @@ class StaticWall:
         self.boxes = keep
 
     def _find_boxes(self) -> None:
-        """Bounding boxes of the pixels with fewer than ``n_learn`` samples."""
-        low = (self.count < self.n_learn).astype(np.uint8)
-        n, _, st, _ = cv2.connectedComponentsWithStats(low, connectivity=8)
-        self.boxes = [(int(y), int(y + h), int(x), int(x + w)) for x, y, w, h, _ in st[1:n]]
+        """Bounding boxes of the pixels with fewer than ``n_learn`` samples: of the
+        8-connected groups of the squares left out (those pixels are exactly the squares'
+        union, as every whole frame counted).  Equal to the boxes of
+        ``cv2.connectedComponentsWithStats`` on ``count < n_learn`` (a test checks it), at
+        a few hundred squares instead of a pass over the frame."""
+        self.boxes = squares_to_boxes(self._squares)
+        self._squares = []
 
     # ------------------------------------------------------------------ use
     def _update(self) -> None:
         if not self._dirty:
             return
         H, W = self.shape
-        if self._B is None:
-            # the model's full-frame arrays, written in place at every update: fresh 5 MB
-            # arrays cost their page faults each time (37 ms for a 10 ms update, in the
-            # first frames of a live run, when the tracker can least afford it)
-            self._B = np.empty((H, W), np.float32)
-            self._F = np.empty((H, W), np.float32)
-            self._light = np.empty((H, W), np.float32)
-            self._ok = np.empty((H, W), bool)
-            self._bad = np.empty((H, W), bool)
-            self._okf = np.empty((H, W), np.float32)
-            self._cnt1 = np.empty((H, W), np.uint16)
         ok, bad, B, F = self._ok, self._bad, self._B, self._F
         np.greater_equal(self.count, self.n_min, out=ok)
         np.logical_not(ok, out=bad)
@@ -134,11 +144,12 @@ class StaticWall:
         np.divide(B, self._light, out=F, dtype=np.float32)
         np.copyto(F, 1, where=bad)
         self._model_frames = self.frames
+        self._built = True
         self._dirty = False
 
     def _refresh(self, box) -> None:
         """Update the model inside ``box`` only (the light is smooth: kept)."""
-        if self._dirty or self._B is None:
+        if self._dirty or not self._built:
             return
         v0, v1, u0, u1 = box
         cnt = self.count[v0:v1, u0:u1]
@@ -192,3 +203,32 @@ class StaticWall:
         bb = B[ring]
         s = float(bb @ z[ring] / (bb @ bb)) if bb.size and bb @ bb > 0 else 1.0
         return (z - s * B) / F
+
+
+def squares_to_boxes(squares) -> list[tuple[int, int, int, int]]:
+    """Bounding boxes ``(v0, v1, u0, u1)`` (ends exclusive) of the 8-connected groups of
+    the union of the rectangles ``squares`` (same form): two rectangles touch, edge or
+    corner, when each starts at most one pixel past the other's end on both axes."""
+    sq = np.asarray(squares, np.int64).reshape(-1, 4)
+    n = len(sq)
+    parent = list(range(n))
+
+    def root(i):
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    if n:
+        v0, v1, u0, u1 = sq.T
+        touch = (v0[:, None] <= v1[None, :]) & (v0[None, :] <= v1[:, None]) & \
+            (u0[:, None] <= u1[None, :]) & (u0[None, :] <= u1[:, None])
+        for i, j in zip(*np.nonzero(np.triu(touch, 1))):
+            a, b = root(int(i)), root(int(j))
+            if a != b:
+                parent[b] = a
+    groups: dict[int, list[int]] = {}
+    for i in range(n):
+        groups.setdefault(root(i), []).append(i)
+    return [(int(sq[g, 0].min()), int(sq[g, 1].max()), int(sq[g, 2].min()), int(sq[g, 3].max()))
+            for g in groups.values()]
