@@ -16,6 +16,8 @@ import contextlib
 
 import numpy as np
 import pyqtgraph as pg
+from PySide6.QtGui import QFontMetrics
+from PySide6.QtWidgets import QApplication
 
 
 def plot_widget(title: str, left: str, bottom: str = "time since start (s)"
@@ -43,7 +45,14 @@ def steady_axes(p: pg.PlotItem) -> None:
     and every change re-laid the plot out and painted it a second time in the same
     frame — the longest GUI-thread stalls of issue 13 (a frame's paints twice over)."""
     for side in ("left", "right"):
-        p.getAxis(side).setStyle(autoReduceTextSpace=False)
+        ax = p.getAxis(side)
+        ax.setStyle(autoReduceTextSpace=False)
+        # room for the usual labels from the start ("-0000.00"): the first data then do
+        # not widen the axes, each width change re-laid a plot out and painted it again —
+        # all of them at once in the first frames after Start (a GUI-thread stall)
+        font = ax.style.get("tickFont") or QApplication.font()
+        ax.textWidth = max(ax.textWidth, QFontMetrics(font).horizontalAdvance(LABEL_ROOM))
+        ax._updateWidth()
 
 
 # ---------------------------------------------------------------------- live curves
@@ -56,6 +65,8 @@ X_STEP_FRACTION = 1 / 25
 MIN_X_SPAN_S = 10.0
 #: the y range leaves this much room (fraction of the data's span) above and below
 Y_PAD = 0.12
+#: the tick label a value axis has room for before any data (see steady_axes)
+LABEL_ROOM = "-0000.00"
 
 
 def nice_step(span: float, fraction: float = X_STEP_FRACTION) -> float:

@@ -273,22 +273,48 @@ def test_value_axes_widen_and_never_narrow(dash, qtbot):
     d = dash
     ax = d.w_perr.getPlotItem().getAxis("left")
     widths = []
-    # long labels, then short ones alone in the ring (50 rows): the range shrinks
-    for k, amp in enumerate((0.5, 12345.678, 0.5, 0.5, 0.5)):
+    # short labels, long ones alone in the ring (50 rows) — longer than the room every
+    # value axis has from the start (LABEL_ROOM): "-5000.002" at a thousandth's spacing —
+    # then short ones alone again: the range shrinks
+    runs = [(0, 0.5)] + [(-5000, 0.002)] * 3 + [(0, 0.5)] * 3
+    for k, (off, amp) in enumerate(runs):
         t = T0 + k + np.arange(20) * 0.01
         s = _far(t)
-        s["pos_err"] = np.column_stack([amp * np.sin(np.arange(20)), np.zeros(20),
-                                        np.zeros(20)])
+        e = off + amp * np.sin(np.arange(20))       # X and Y errors on this axis
+        s["pos_err"] = np.column_stack([e, e, np.zeros(20)])
         d.add_sample(s)
         d.refresh()
         for _ in range(3):                    # paint (text measured), lay out, paint
             d.grab()
             QApplication.processEvents()
         widths.append(ax.width())
-    assert widths[1] > widths[0]              # widened for "12345.678"
+    assert widths[3] > widths[0]              # widened for "-5000.002"
     (_, _), (y0, y1) = d.w_perr.getPlotItem().vb.viewRange()
-    assert y1 - y0 < 10                       # the short labels are back on screen
-    assert widths[2:] == [widths[1]] * 3
+    assert y1 - y0 < 10 and y0 > -10          # the short labels are back on screen
+    assert widths[4:] == [widths[3]] * 3
+
+
+def test_the_first_data_do_not_widen_the_value_axes(dash, qtbot):
+    """Every value axis has room for the usual labels before any data (LABEL_ROOM): the
+    first frames after Start widened them all, each re-laid its plot out and painted it
+    again — a GUI-thread stall of 60-130 ms at Start on a loaded 2-core machine."""
+    from PySide6.QtWidgets import QApplication
+
+    d = dash
+    qtbot.waitExposed(d)
+    axes = [w.getPlotItem().getAxis(side) for w in (d.w_pos, d.w_perr, d.w_perr_z, d.w_att,
+                                                    d.w_aerr) for side in ("left", "right")
+            if w.getPlotItem().getAxis(side).isVisible()]
+    before = [ax.width() for ax in axes]
+    d.add_sample(_far(T0 + np.arange(40) * 0.02))
+    d.add_sample(_near(T0 + 0.8 + np.arange(40) * 0.02))
+    d.refresh()
+    for _ in range(3):
+        d.grab()
+        QApplication.processEvents()
+    drawn = [c.yData for c in d.c_pos + d.c_perr + d.c_att]
+    assert all(len(y) for y in drawn)            # every plot got data, and labels
+    assert [ax.width() for ax in axes] == before
 
 
 def test_a_sliced_frame_draws_one_plot_per_turn_of_the_event_loop(dash, qtbot):
