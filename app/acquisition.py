@@ -59,6 +59,8 @@ from devices.engine import QueuedSubscriber
 from devices.rigconfig import Rig, load_rig
 
 Post = Callable[..., None]
+#: the near pipeline, as :class:`devices.pipeline_process.PipelineProcess` names it
+NEAR_FACTORY = "devices.pipeline:NearPipeline"
 
 
 def far_sample(res: dict, truth: Callable | None) -> dict | None:
@@ -269,6 +271,13 @@ class Acquisition:
         if not self._opened:
             self.rig.start()
             self._opened = True
+            if self.near_process:
+                from devices.pipeline import area_cameras
+                if area_cameras(self.rig) and self.rig.area_camera_model() is not None:
+                    # the near pipeline's process, started now and waiting: Start only
+                    # builds its pipeline (devices/pipeline_process.py, "Start-up")
+                    from devices.pipeline_process import prespawn
+                    prespawn(NEAR_FACTORY)
         return self
 
     @property
@@ -283,8 +292,19 @@ class Acquisition:
     def simulated(self) -> bool:
         return any(d.sim for d in self.cfg.devices)
 
-    def start(self) -> None:
-        """Start a new engine on the rig (no-op when running)."""
+    def start(self, done: Callable | None = None) -> None:
+        """Start a new engine on the rig (no-op when running).  ``done(None, error)``, when
+        given, is called when it has started (here: before returning; the worker's
+        stand-in :class:`app.worker.WorkerAcquisition` returns at once) — the error
+        passed instead of raised."""
+        if done is not None:
+            try:
+                self.start()
+            except Exception as exc:
+                done(None, exc)
+            else:
+                done(None, None)
+            return
         if self.engine is not None:
             return
         self.open()
@@ -335,10 +355,24 @@ class Acquisition:
         if self._opened:
             self.rig.stop()
             self._opened = False
+        if self.near_process:
+            from devices.pipeline_process import discard_spares
+            discard_spares()
         return t
 
     # ------------------------------------------------------------------ recording
-    def start_recording(self, path: str | Path, line_every: int = 1, image_every: int = 6) -> str:
+    def start_recording(self, path: str | Path, line_every: int = 1, image_every: int = 6,
+                        done: Callable | None = None) -> str | None:
+        """Record to ``path``: the file's path (a number added if it exists); with
+        ``done``, ``done(path, error)`` instead (as :meth:`start`)."""
+        if done is not None:
+            try:
+                p = self.start_recording(path, line_every, image_every)
+            except (OSError, ValueError) as exc:
+                done(None, exc)
+            else:
+                done(p, None)
+            return None
         self.stop_recording()
         r = Recording(path, self, line_every, image_every)
         with self._rec_lock:
@@ -500,9 +534,9 @@ class Acquisition:
                 self.post("event", _app_event(f"{message}: no near-segment results until "
                                               "the next Start", "error"))
 
-            npl = PipelineProcess("devices.pipeline:NearPipeline",
-                                  (model, self.rig.near_target()), name="near_pipeline",
-                                  on_result=on_result, on_health=on_health, on_fault=on_fault)
+            npl = PipelineProcess(NEAR_FACTORY, (model, self.rig.near_target()),
+                                  name="near_pipeline", on_result=on_result,
+                                  on_health=on_health, on_fault=on_fault, spare=True)
             self._pipes.append(npl)
             self._own_queues.append(npl)
             q = npl

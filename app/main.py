@@ -22,6 +22,7 @@ import os
 import sys
 import time
 from pathlib import Path
+from typing import Callable
 
 from PySide6.QtCore import QTimer
 from PySide6.QtGui import QAction, QColor, QFont
@@ -157,6 +158,8 @@ class MainWindow(QMainWindow):
             self._log_line(time.time(), "app", "warning", self.worker_note)
         self.bridge.on("event", self._on_event, self)
         self.bridge.on("worker", self._on_worker, self)
+        # the answers of the acquisition's calls not waited for (Start, Record)
+        self.bridge.on("call_done", lambda p: p[0](*p[1:]), self)
         self.tabs.currentChanged.connect(self._view_changed)
         self.device_tabs.currentChanged.connect(self._view_changed)
 
@@ -337,14 +340,34 @@ class MainWindow(QMainWindow):
             self.system_a.clear(t_start)
         for p in self.panels.values():
             p.reset(t_start)
-        self.acq.start()
+        # not waited for: the worker takes 0.1-0.4 s to start (its pipelines' processes),
+        # which the window spends drawing; a failure comes back to _started
+        self.acq.start(done=self._later(self._started))
         self._view_changed()
         self.dashboard.running = True
         if self.record_box.isChecked():
             self._start_recording()
         self.act_start.setEnabled(False)
         self.act_stop.setEnabled(True)
-        self.status.setText("acquiring…")
+        self.status.setText("starting…")
+
+    def _later(self, fn: Callable) -> Callable:
+        """``done(result, error)`` of an acquisition call that runs ``fn(result, error)``
+        on the GUI thread (a worker's reply comes on its reader thread)."""
+        return lambda res, err: self.bridge.post("call_done", (fn, res, err))
+
+    def _started(self, _res, err) -> None:
+        if err is None:
+            if self.acq.running and not self.worker_fault:
+                self.status.setText("acquiring…")
+            return
+        self.worker_fault = f"cannot start: {err}"
+        self._log_line(time.time(), "app", "error", self.worker_fault)
+        self.dashboard.running = False
+        self.act_start.setEnabled(True)
+        self.act_stop.setEnabled(False)
+        self.status.setText(self.worker_fault)
+        self.status.setStyleSheet("color: #c62828")
 
     def stop(self) -> float:
         t = self.acq.stop()
@@ -367,13 +390,22 @@ class MainWindow(QMainWindow):
 
     def _start_recording(self) -> None:
         path = self.record_path.text().strip() or default_session_path()
+        self.rec_status.setText("opening the recording…")
+        self.rec_status.setStyleSheet("")
         try:
-            p = self.acq.start_recording(path, line_every=self.line_every.value())
-        except (OSError, ValueError) as exc:
-            self.rec_status.setText(f"cannot record: {exc}")
+            self.acq.start_recording(path, line_every=self.line_every.value(),
+                                     done=self._later(self._recording_started))
+        except Exception as exc:            # no worker to ask (it died meanwhile)
+            self._recording_started(None, exc)
+
+    def _recording_started(self, p, err) -> None:
+        if err is not None:
+            self.rec_status.setText(f"cannot record: {err}")
             self.record_box.setChecked(False)
             return
         self.last_recording = p
+        if not self.acq.running:            # stopped before the answer came: it is closed
+            return
         self.rec_status.setText(f"● recording {Path(p).name}")
         self.rec_status.setStyleSheet("color: #c62828")
 

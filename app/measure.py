@@ -295,8 +295,8 @@ def main(argv=None) -> int:
     if args.profile:
         profiling.reset()                      # the GUI's profile: from Start on
     t0 = time.time()
+    tick.start()                               # before Start: a Start that blocks is a stall
     w.start()
-    tick.start()
     first = None
     while time.time() - t0 < args.seconds:
         spin(0.05)

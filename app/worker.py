@@ -298,6 +298,19 @@ def _twin_pids(acq) -> list[int]:
     return [srv.proc.pid] if srv is not None else []
 
 
+def _call_error(err: tuple) -> Exception:
+    """The exception of a call's error reply ``(type name, text, traceback)``: OSError and
+    ValueError as such (what a caller can tell the operator), else :class:`WorkerError`."""
+    import builtins
+    etype, text, _tb = err
+    cls = getattr(builtins, etype, None)
+    if isinstance(cls, type) and issubclass(cls, OSError):    # not a directory, exists, …
+        return OSError(text)
+    if etype in ("ValueError", "InputError"):
+        return ValueError(text)
+    return WorkerError(f"{etype}: {text}")
+
+
 class _Proc:
     """The worker as a child process: ``python -m app.worker FD OPTIONS`` with one end of
     a socket pair as its pipe (``multiprocessing.connection.Connection``: pickled
@@ -474,6 +487,9 @@ class WorkerAcquisition:
         self._reader: threading.Thread | None = None
         self._ids = itertools.count(1)
         self._replies: dict[int, tuple] = {}
+        #: calls not waited for (:meth:`call_async`): id → (name, done)
+        self._pending: dict[int, tuple[str, Callable | None]] = {}
+        self._starting = False                   # a Start sent, its reply not yet in
         self._cv = threading.Condition()
         self._stats: dict = {}
         self._running = False
@@ -485,6 +501,7 @@ class WorkerAcquisition:
         self._closed_msg: dict | None = None
         self._shm: dict[str, Any] = {}
         self.counts: Counter[str] = Counter()
+        self.last_error: Exception | None = None
         self._cpu_dead = 0.0
 
     # ------------------------------------------------------------ lifecycle
@@ -498,7 +515,7 @@ class WorkerAcquisition:
 
     @property
     def running(self) -> bool:
-        return self._running and self.alive
+        return (self._running or self._starting) and self.alive
 
     @property
     def alive(self) -> bool:
@@ -519,6 +536,8 @@ class WorkerAcquisition:
         self._closing = False
         self._closed_msg = None
         self._replies.clear()
+        self._pending.clear()
+        self._starting = False
         if not parent.poll(READY_TIMEOUT_S):
             self._kill()
             raise WorkerError("the acquisition worker did not start within "
@@ -561,8 +580,12 @@ class WorkerAcquisition:
                     self._dispatch(kind, payload)
             elif tag == "reply":
                 with self._cv:
-                    self._replies[msg[1]] = (msg[2], msg[3])
-                    self._cv.notify_all()
+                    pend = self._pending.pop(msg[1], None)
+                    if pend is None:
+                        self._replies[msg[1]] = (msg[2], msg[3])
+                        self._cv.notify_all()
+                if pend is not None:
+                    self._finish(pend, msg[2], None if msg[3] is None else _call_error(msg[3]))
             elif tag == "closed":
                 self._closed_msg = msg[1]
                 self._stats = msg[1]["stats"].get("acq", self._stats)
@@ -584,6 +607,12 @@ class WorkerAcquisition:
             self.recorder_pid = None
             self.post("worker", {"state": "dead", "exitcode": code, "message": self.fault,
                                  "recording": rec, "recording_closed": closed})
+        # calls not waited for that the worker never answered
+        with self._cv:
+            pending, self._pending = list(self._pending.values()), {}
+        for pend in pending:
+            self._finish(pend, None, WorkerError(self.fault or "the acquisition worker ended "
+                                                 f"before answering {pend[0]}"))
             self._release_shm(unlink=True)
             # the blocks the display never heard of (the wall cameras' rings, a display
             # ring made just before the death): their names carry the worker's pid
@@ -665,21 +694,62 @@ class WorkerAcquisition:
                 self._cv.wait(min(left, 0.1))
             res, err = self._replies.pop(cid)
         if err is not None:
-            etype, text, _tb = err
-            if etype in ("OSError", "FileNotFoundError", "PermissionError",
-                         "IsADirectoryError"):
-                raise OSError(text)
-            if etype in ("ValueError", "InputError"):
-                raise ValueError(text)
-            raise WorkerError(f"{etype}: {text}")
+            raise _call_error(err)
         return res
 
-    def start(self) -> None:
+    def call_async(self, name: str, *args, done: Callable | None = None, **kw) -> None:
+        """Send call ``name`` and return at once: the worker answers calls in order, so a
+        call made after this one is answered after it.  ``done(result, error)`` (error
+        None or the exception :meth:`_call` would raise) is called on the reader thread
+        when the reply comes, or with a :class:`WorkerError` if the worker ends first — a
+        GUI hands it to its own thread (the bridge).  Raises :class:`WorkerError` at once
+        when there is no worker to send to."""
+        if not self.alive:
+            raise WorkerError(self.fault or "the acquisition worker is not running")
+        cid = next(self._ids)
+        with self._cv:
+            self._pending[cid] = (name, done)
+        try:
+            self.conn.send(("call", cid, name, args, kw))
+        except (OSError, BrokenPipeError) as exc:
+            with self._cv:
+                self._pending.pop(cid, None)
+            raise WorkerError(f"the acquisition worker is gone ({exc})") from None
+
+    def _finish(self, pend: tuple, res, exc: Exception | None) -> None:
+        """A call not waited for was answered (reader thread): the state it changes,
+        then its ``done``."""
+        name, done = pend
+        if name == "start":
+            self._running = exc is None
+            self._starting = False
+        elif name == "start_recording" and exc is None:
+            self.recording = res
+        if done is not None:
+            try:
+                done(res, exc)
+            except Exception as e:                     # a caller's error: counted
+                self.counts["callback_errors"] += 1
+                self.last_error = e
+
+    def start(self, done: Callable | None = None) -> None:
+        """Start the acquisition.  Without ``done``, wait for the worker to have started
+        it; with ``done``, return at once (:meth:`call_async`: a window's thread must not
+        wait the 0.1-0.4 s the worker takes — its pipelines' processes start then):
+        :attr:`running` is True from now, False again if the start fails."""
         if self.running:
             return
         self.open()
-        self._call("start")
-        self._running = True
+        if done is None:
+            self._call("start")
+            self._running = True
+            return
+        self._starting = True
+        try:
+            self.call_async("start", done=done)
+        except WorkerError:
+            self._starting = False
+            raise
 
     def stop(self, abandon: bool = False) -> float:
         if not self.running:
@@ -729,7 +799,13 @@ class WorkerAcquisition:
             pass
         return float(self.last_stop_s or 0.0)
 
-    def start_recording(self, path, line_every: int = 1, image_every: int = 6) -> str:
+    def start_recording(self, path, line_every: int = 1, image_every: int = 6,
+                        done: Callable | None = None) -> str | None:
+        """Record to ``path``: the file's path (a number added if it exists), or with
+        ``done`` None at once and ``done(path, error)`` when the worker answers."""
+        if done is not None:
+            self.call_async("start_recording", str(path), line_every, image_every, done=done)
+            return None
         p = self._call("start_recording", str(path), line_every, image_every)
         self.recording = p
         return p
@@ -767,7 +843,7 @@ class WorkerAcquisition:
         """The devices whose display frames the GUI shows (the visible panel)."""
         if self.alive:
             try:
-                self._call("view", list(devices), timeout=5.0)
+                self.call_async("view", list(devices))     # nothing to wait for
             except WorkerError:
                 pass
 

@@ -27,8 +27,15 @@ The pipeline is named, not pickled: ``factory`` ``"module:Class"`` and its argum
 (picklable: calibration records are frozen dataclasses of arrays); the object must have
 ``process(frames) -> dict | None``, ``health()`` and a ``stats`` Counter.
 
+Start-up: a child's interpreter and imports cost ≈ 0.3 s of CPU.  Paid at Start, on a
+2-core machine, it took the CPU from the window just when the first results came (its
+first paints then waited: a GUI-thread stall at Start).  :func:`prespawn` starts a spare
+child ahead, which imports the factory's module and waits; ``PipelineProcess(...,
+spare=True)`` takes it, and its :meth:`~PipelineProcess.close` starts the next one — at
+Stop, when nothing is live.
+
 Messages (pickles on a socket pair, :func:`core.io.child.spawn_with_socket`): parent →
-child ``("init", factory, args, kwargs)``, ``("ring", name, slots, shape, dtype)``,
+child ``("preload", factory)`` (a spare: import now), ``("init", factory, args, kwargs)``, ``("ring", name, slots, shape, dtype)``,
 ``("frames", [(k, device, counter, t_host, t_device, kind, meta), ...])``,
 ``("close", abandon)``; child → parent ``("ready",)``, ``("attached", name)`` (the
 parent then removes the names of the rings before it), ``("result", result, stats,
@@ -60,6 +67,66 @@ def _resolve(factory: str):
     return getattr(importlib.import_module(mod), name)
 
 
+def _spawn(nice: int):
+    from core.io.child import spawn_with_socket
+    return spawn_with_socket(
+        lambda fd: ([sys.executable, "-m", "devices.pipeline_process", str(fd)], {}), nice)
+
+
+_spare_lock = threading.Lock()
+_spares: dict[tuple[str, int], tuple] = {}     # (factory, nice) → (popen, conn)
+
+
+def prespawn(factory: str, nice: int = 0) -> None:
+    """Have a spare child started for the next ``PipelineProcess(factory, ..., nice=nice,
+    spare=True)``: it imports ``factory``'s module now and waits for its ``init``.  A
+    spare whose parent ends ends too (its socket does)."""
+    key = (factory, int(nice))
+    with _spare_lock:
+        sp = _spares.get(key)
+        if sp is not None and sp[0].poll() is None:
+            return
+    popen, conn = _spawn(nice)
+    try:
+        conn.send(("preload", factory))
+    except (OSError, ValueError):
+        _discard((popen, conn))
+        return
+    with _spare_lock:
+        old, _spares[key] = _spares.get(key), (popen, conn)
+    if old is not None:
+        _discard(old)
+
+
+def discard_spares() -> None:
+    """End the spare children, if any."""
+    with _spare_lock:
+        old = list(_spares.values())
+        _spares.clear()
+    for sp in old:
+        _discard(sp)
+
+
+def _take_spare(factory: str, nice: int):
+    with _spare_lock:
+        sp = _spares.pop((factory, int(nice)), None)
+    if sp is not None and sp[0].poll() is None:
+        return sp
+    if sp is not None:
+        _discard(sp)
+    return None
+
+
+def _discard(sp) -> None:
+    popen, conn = sp
+    conn.close()                       # a waiting child ends when its socket does
+    try:
+        popen.wait(5.0)
+    except Exception:
+        popen.kill()
+        popen.wait()
+
+
 class PipelineProcess:
     """``factory(*args, **kwargs)`` run in a child process on the image frames given to
     this object (a ``frames`` subscriber of the engine, called on the dispatch thread).
@@ -69,16 +136,19 @@ class PipelineProcess:
     that).  ``name``, ``stats`` (``batches``, ``merged``, ``dropped_batches``,
     ``dropped_items`` as :class:`devices.engine.QueuedSubscriber` counts them, plus the
     pipeline's own counters under ``pipeline.``), :attr:`abandon` and :meth:`close` are
-    what the acquisition's own queues have."""
+    what the acquisition's own queues have.
+
+    ``spare``: take the child :func:`prespawn` started for this factory (else start one),
+    and start the next spare when this one is closed."""
 
     def __init__(self, factory: str, args: tuple = (), kwargs: dict | None = None, *,
                  name: str, on_result: Callable[[dict], None] | None = None,
                  on_health: Callable[[Any], None] | None = None,
                  on_fault: Callable[[str], None] | None = None, slots: int = RING_SLOTS,
-                 nice: int = 0):
-        from core.io.child import spawn_with_socket
-
+                 nice: int = 0, spare: bool = False):
         self.name = name
+        self.factory, self.nice = factory, int(nice)
+        self.spare = bool(spare)
         self.on_result, self.on_health, self.on_fault = on_result, on_health, on_fault
         self._closing = False
         self.slots = int(slots)
@@ -92,8 +162,9 @@ class PipelineProcess:
         self._retired: list = []              # rings replaced, until the child has a newer one
         self._ring_seq: dict[str, int] = {}   # ring name → order of creation
         self._done = threading.Event()
-        self.popen, self.conn = spawn_with_socket(
-            lambda fd: ([sys.executable, "-m", "devices.pipeline_process", str(fd)], {}), nice)
+        taken = _take_spare(factory, nice) if spare else None
+        self.from_spare = taken is not None
+        self.popen, self.conn = taken or _spawn(nice)
         try:
             self.conn.send(("init", factory, tuple(args), dict(kwargs or {})))
             if not self.conn.poll(START_TIMEOUT_S):
@@ -217,6 +288,11 @@ class PipelineProcess:
         for r in self._retired + ([self._ring] if self._ring is not None else []):
             r.close()
         self._retired, self._ring = [], None
+        if self.spare:
+            try:
+                prespawn(self.factory, self.nice)     # the next Start's, now that it ended
+            except OSError:
+                pass
         return ok
 
     def _end_child(self, wait_s: float = 0.0) -> None:
@@ -255,7 +331,14 @@ def serve(conn) -> int:
     from devices.shmring import ShmRing
 
     try:
-        _, factory, args, kwargs = conn.recv()
+        msg = conn.recv()
+        if msg[0] == "preload":            # a spare: the import now, the pipeline later
+            try:
+                _resolve(msg[1])
+            except Exception:              # said again, with its reason, at init
+                pass
+            msg = conn.recv()
+        _, factory, args, kwargs = msg
         pipe = _resolve(factory)(*args, **kwargs)
     except (EOFError, OSError):
         return 0

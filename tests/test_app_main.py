@@ -37,7 +37,8 @@ def test_far_segment_live_and_recorded(window, qtbot, tmp_path):
     w.line_every.setValue(50)
     w.record_box.setChecked(True)
     w.start()
-    assert w.acq.running and w.acq.recording is not None
+    assert w.acq.running                      # at once; the recording when the worker answers
+    qtbot.waitUntil(lambda: w.acq.recording is not None, timeout=10000)
     qtbot.waitUntil(lambda: w.dashboard.samples >= 20, timeout=15000)
     w.tabs.setCurrentWidget(w.device_tabs)
     w.device_tabs.setCurrentWidget(w.panels["1L"])

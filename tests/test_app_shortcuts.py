@@ -59,7 +59,8 @@ def test_window_keys_and_the_help_list(qtbot, monkeypatch):
         assert w.act_start.shortcut().toString() == "F5"
         assert w.act_stop.shortcut().toString() == "Shift+F5"
         qtbot.keyClick(w.tabs, Qt.Key_F5)
-        assert w.acq.running and w.status.text().startswith("acquiring")
+        assert w.acq.running and w.status.text() == "starting…"
+        qtbot.waitUntil(lambda: w.status.text().startswith("acquiring"), timeout=15000)
         qtbot.keyClick(w.tabs, Qt.Key_F5, Qt.ShiftModifier)
         assert not w.acq.running
         qtbot.keyClick(w.tabs, Qt.Key_3, Qt.ControlModifier)

@@ -198,3 +198,55 @@ def test_no_worker_means_the_acquisition_in_the_gui_process(qtbot, monkeypatch):
         qtbot.waitUntil(lambda: w.dashboard.samples > 0, timeout=20000)
     finally:
         w.close()
+
+
+def test_start_and_record_do_not_wait_for_the_worker(qtbot, tmp_path):
+    # the worker takes 0.1-0.4 s to start (its pipelines' processes): the window's thread
+    # goes on drawing and takes the answers from the bridge, in the order asked
+    w = MainWindow(worker=True)
+    qtbot.addWidget(w)
+    try:
+        w.record_path.setText(str(tmp_path / "s.h5"))
+        w.record_box.setChecked(True)
+        w.start()
+        # nothing of the answer can have been handled yet: it comes through the bridge,
+        # on this thread's event loop, which has not run since
+        assert w.status.text() == "starting…" and w.acq.running
+        assert w.rec_status.text() == "opening the recording…" and w.last_recording is None
+        assert not w.act_start.isEnabled() and w.act_stop.isEnabled()
+        qtbot.waitUntil(lambda: w.rec_status.text().startswith("● recording"), timeout=15000)
+        assert w.last_recording == str(tmp_path / "s.h5") == w.acq.recording
+        qtbot.waitUntil(lambda: w.dashboard.samples > 0, timeout=20000)
+        assert w.status.text().startswith("acquiring") and w.worker_fault is None
+        w.stop()
+        assert not w.acq.running and w.acq.recording is None
+    finally:
+        w.close()
+
+
+def test_calls_not_waited_for_are_answered_in_order_or_failed_when_the_worker_dies(tmp_path):
+    from app.worker import WorkerAcquisition, WorkerError
+    acq = WorkerAcquisition(None).open()
+    got = []
+    (tmp_path / "a-file").write_text("")
+    try:
+        acq.start(done=lambda r, e: got.append(("start", r, e)))
+        acq.call_async("stats", done=lambda r, e: got.append(("stats", r["running"], e)))
+        acq.start_recording(str(tmp_path / "a-file" / "x.h5"),      # not a directory
+                            done=lambda r, e: got.append(("record", r, type(e))))
+        # a call waited for after them is answered after them
+        assert acq._call("stats")["running"] is True
+        assert got == [("start", None, None), ("stats", True, None), ("record", None, OSError)]
+        assert acq.running and acq.recording is None
+        # a call the worker never answers: done gets the fault when its process ends
+        done = []
+        acq.call_async("stop", done=lambda r, e: done.append(e))
+        os.kill(acq.pid, signal.SIGKILL)
+        end = time.time() + 10
+        while time.time() < end and not done:
+            time.sleep(0.05)
+        assert len(done) == 1 and isinstance(done[0], WorkerError) and not acq.running
+        with pytest.raises(WorkerError):
+            acq.call_async("stats")
+    finally:
+        acq.close()

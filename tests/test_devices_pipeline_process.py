@@ -158,3 +158,34 @@ def test_the_child_ends_when_its_parent_is_killed():
 def test_a_pipeline_that_cannot_be_built_is_refused_with_its_reason():
     with pytest.raises(RuntimeError, match="could not start its pipeline: AttributeError"):
         PipelineProcess("devices.pipeline:NoSuchPipeline", (), name="near")
+
+
+def test_a_spare_child_is_taken_and_the_next_one_started_when_it_closes(near):
+    # its interpreter start-up (≈ 0.3 s of CPU) happens before Start, and the next one's
+    # at Stop: neither at Start, when the window paints its first data
+    import devices.pipeline_process as pp
+    frames, model, target = near
+    ref, _ = _in_process(frames[:10], model, target)
+    pp.prespawn(FACTORY)
+    first = pp._spares[(FACTORY, 0)][0]
+    got = []
+    p = PipelineProcess(FACTORY, (model, target), name="near", on_result=got.append,
+                        spare=True)
+    assert p.from_spare and p.popen.pid == first.pid and (FACTORY, 0) not in pp._spares
+    for f in frames[:10]:
+        p([f])
+    assert p.close(10.0)
+    res = _joined(got)
+    assert np.array_equal(res["frame"], ref["frame"])
+    assert np.allclose(res["X"], ref["X"], rtol=0, atol=1e-9, equal_nan=True)
+    nxt = pp._spares[(FACTORY, 0)][0]
+    assert nxt.pid != first.pid and nxt.poll() is None      # the next Start's, waiting
+    # a spare that cannot build its pipeline says why, as a new child does
+    with pytest.raises(RuntimeError, match="could not start its pipeline"):
+        PipelineProcess(FACTORY, (model, target), {"no_such_option": 1}, name="near",
+                        spare=True)
+    assert nxt.wait(10) != 0                       # it took the spare, which then ended
+    pp.prespawn(FACTORY)
+    idle = pp._spares[(FACTORY, 0)][0]
+    pp.discard_spares()                            # an unused spare ends cleanly
+    assert idle.wait(10) == 0 and not pp._spares

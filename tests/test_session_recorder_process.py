@@ -129,10 +129,12 @@ def test_a_spare_process_is_taken_and_the_next_one_started(tmp_path):
     first = rp._spare.popen
     rec = RecorderProcess(tmp_path / "a.h5", "toy", spare=True)
     assert rec.pid == first.pid                          # the spare, not a new child
-    nxt = rp._spare.popen
-    assert nxt.pid != first.pid and nxt.poll() is None   # the next one waits already
+    # no next one while recording: its start-up would take the CPU from the live view
+    assert rp._spare is None
     rec.append("results", "pose", {"t": np.arange(3.0), "X": np.zeros(3)})
     rec.close()
+    nxt = rp._spare.popen
+    assert nxt.pid != first.pid and nxt.poll() is None   # the next one waits already
     assert read_session(tmp_path / "a.h5").n_samples == {"results/pose": 3}
     rp.discard_spare()                                   # an unused spare ends cleanly
     assert nxt.wait(10) == 0 and rp._spare is None

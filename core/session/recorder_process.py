@@ -176,8 +176,9 @@ class RecorderProcess(ClosesWithStatus):
     recorder's own errors (a file that exists, a config that is not JSON-able) are
     raised here.  ``nice``: how much lower than the caller's the child's CPU priority
     is (the recorder has seconds of buffer, the live path milliseconds).  ``spare``: take
-    the child started by :func:`prespawn` (if there is one) and start the next one; the
-    file is then open in milliseconds, not after the child's interpreter start-up."""
+    the child started by :func:`prespawn` (if there is one) and start the next one when
+    this one is closed; the file is then open in milliseconds, not after the child's
+    interpreter start-up."""
 
     def __init__(self, path: str | os.PathLike, kind: str, *, nice: int = BACKGROUND_NICE,
                  spare: bool = False, **options: Any):
@@ -201,8 +202,12 @@ class RecorderProcess(ClosesWithStatus):
             self._popen.wait()
             raise
         finally:
-            if spare:
-                prespawn(nice)                # the next recording's, started now
+            # the next recording's child: started when this one closes (its interpreter's
+            # start-up took the CPU from the window's first paints when started here, at
+            # Record, which is Start when the box is ticked), or now if this one failed
+            self._next_spare = nice if spare else None
+            if spare and self._closed:
+                prespawn(nice)
         self.uuid = info["uuid"]
         self.start_time = info["start_time"]
 
@@ -344,6 +349,8 @@ class RecorderProcess(ClosesWithStatus):
                 except subprocess.TimeoutExpired:
                     self._popen.kill()
                     self._popen.wait()
+                if self._next_spare is not None:
+                    prespawn(self._next_spare)     # the next recording's, now
             if self._error is not None:
                 exc, self._error = self._error, None
                 raise RuntimeError(f"session flush failed: {exc}") from exc
