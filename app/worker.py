@@ -607,18 +607,18 @@ class WorkerAcquisition:
             self.recorder_pid = None
             self.post("worker", {"state": "dead", "exitcode": code, "message": self.fault,
                                  "recording": rec, "recording_closed": closed})
-        # calls not waited for that the worker never answered
-        with self._cv:
-            pending, self._pending = list(self._pending.values()), {}
-        for pend in pending:
-            self._finish(pend, None, WorkerError(self.fault or "the acquisition worker ended "
-                                                 f"before answering {pend[0]}"))
             self._release_shm(unlink=True)
             # the blocks the display never heard of (the wall cameras' rings, a display
             # ring made just before the death): their names carry the worker's pid
             from devices.shmring import unlink_owned_by
             self.counts["shm_unlinked_after_death"] += len(unlink_owned_by(proc.pid))
         self._release_shm()
+        # calls not waited for that the worker never answered
+        with self._cv:
+            pending, self._pending = list(self._pending.values()), {}
+        for pend in pending:
+            self._finish(pend, None, WorkerError(self.fault or "the acquisition worker ended "
+                                                 f"before answering {pend[0]}"))
 
     def _dispatch(self, kind: str, payload) -> None:
         from devices.base import Frame

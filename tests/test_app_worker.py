@@ -246,6 +246,9 @@ def test_calls_not_waited_for_are_answered_in_order_or_failed_when_the_worker_di
         while time.time() < end and not done:
             time.sleep(0.05)
         assert len(done) == 1 and isinstance(done[0], WorkerError) and not acq.running
+        # and the dead worker's shared memory (its camera rings) is removed all the same
+        from devices.shmring import _blocks, owner_of
+        assert not [n for n in _blocks() if owner_of(n) == acq.pid]
         with pytest.raises(WorkerError):
             acq.call_async("stats")
     finally:
