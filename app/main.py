@@ -400,8 +400,10 @@ class MainWindow(QMainWindow):
 
     def _recording_started(self, p, err) -> None:
         if err is not None:
+            self.record_box.setChecked(False)     # (its "recording closed" first: replaced)
             self.rec_status.setText(f"cannot record: {err}")
-            self.record_box.setChecked(False)
+            self.rec_status.setStyleSheet("color: #c62828")
+            self._log_line(time.time(), "app", "error", f"cannot record: {err}")
             return
         self.last_recording = p
         if not self.acq.running:            # stopped before the answer came: it is closed

@@ -220,6 +220,17 @@ def test_start_and_record_do_not_wait_for_the_worker(qtbot, tmp_path):
         assert w.status.text().startswith("acquiring") and w.worker_fault is None
         w.stop()
         assert not w.acq.running and w.acq.recording is None
+        # a path that cannot be recorded to: said in the status bar and the events, the
+        # box unticked, the acquisition running on
+        (tmp_path / "a-file").write_text("")
+        w.record_path.setText(str(tmp_path / "a-file" / "s.h5"))
+        w.record_box.setChecked(True)
+        w.start()
+        qtbot.waitUntil(lambda: not w.record_box.isChecked(), timeout=15000)
+        assert w.rec_status.text().startswith("cannot record:")
+        assert "cannot record:" in w.events.toPlainText()
+        qtbot.waitUntil(lambda: w.status.text().startswith("acquiring"), timeout=15000)
+        assert w.acq.running and w.acq.recording is None
     finally:
         w.close()
 
