@@ -350,6 +350,9 @@ class Acquisition:
         return t
 
     def close(self) -> float:
+        for q in self._own_queues:       # no next near process: nothing will start again
+            if getattr(q, "spare", False):
+                q.spare = False
         t = self.stop(abandon=True)
         self.stop_recording("aborted")
         if self._opened:

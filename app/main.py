@@ -342,7 +342,11 @@ class MainWindow(QMainWindow):
             p.reset(t_start)
         # not waited for: the worker takes 0.1-0.4 s to start (its pipelines' processes),
         # which the window spends drawing; a failure comes back to _started
-        self.acq.start(done=self._later(self._started))
+        try:
+            self.acq.start(done=self._later(self._started))
+        except Exception as exc:            # no worker could be started (after a fault)
+            self._started(None, exc)
+            return
         self._view_changed()
         self.dashboard.running = True
         if self.record_box.isChecked():

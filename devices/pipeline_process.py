@@ -35,7 +35,8 @@ spare=True)`` takes it, and its :meth:`~PipelineProcess.close` starts the next o
 Stop, when nothing is live.
 
 Messages (pickles on a socket pair, :func:`core.io.child.spawn_with_socket`): parent →
-child ``("preload", factory)`` (a spare: import now), ``("init", factory, args, kwargs)``, ``("ring", name, slots, shape, dtype)``,
+child ``("preload", factory)`` (a spare: import now), ``("init", factory, args, kwargs)``,
+``("ring", name, slots, shape, dtype)``,
 ``("frames", [(k, device, counter, t_host, t_device, kind, meta), ...])``,
 ``("close", abandon)``; child → parent ``("ready",)``, ``("attached", name)`` (the
 parent then removes the names of the rings before it), ``("result", result, stats,

@@ -264,3 +264,23 @@ def test_calls_not_waited_for_are_answered_in_order_or_failed_when_the_worker_di
             acq.call_async("stats")
     finally:
         acq.close()
+
+
+def test_a_start_whose_worker_cannot_be_started_is_said_in_the_window(qtbot, monkeypatch):
+    from app import worker as worker_mod
+    w = MainWindow(worker=True)
+    qtbot.addWidget(w)
+    try:
+        os.kill(w.acq.pid, signal.SIGKILL)
+        qtbot.waitUntil(lambda: w.worker_fault is not None, timeout=10000)
+
+        def fail(*a, **k):
+            raise OSError("cannot start processes here")
+
+        monkeypatch.setattr(worker_mod._Proc, "spawn", classmethod(lambda cls, *a: fail()))
+        w.start()                                  # raises nothing: the window says it
+        assert w.status.text().startswith("cannot start:") and "processes" in w.status.text()
+        assert w.act_start.isEnabled() and not w.act_stop.isEnabled()
+        assert "cannot start:" in w.events.toPlainText() and not w.acq.running
+    finally:
+        w.close()
