@@ -213,7 +213,14 @@ class Recording:
 
         p = free_path(path)
         self.path = str(p)
-        p.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            p.parent.mkdir(parents=True, exist_ok=True)
+        except (FileExistsError, NotADirectoryError):
+            # a file where a folder of the path must be: say which (mkdir's own message
+            # named only the file, "[Errno 17] File exists: '/etc/passwd'")
+            f = next((q for q in [p.parent, *p.parent.parents] if q.exists() and not q.is_dir()),
+                     p.parent)
+            raise OSError(f"{f} is a file, not a folder (for {p})") from None
         from devices.rig_beams import session_kind
         kind, config = session_kind(acq.cfg)     # a System A rig records a "beams" session
         self.rec = RecorderProcess(p, kind, spare=True, config=config,

@@ -228,6 +228,7 @@ def test_start_and_record_do_not_wait_for_the_worker(qtbot, tmp_path):
         w.start()
         qtbot.waitUntil(lambda: not w.record_box.isChecked(), timeout=15000)
         assert w.rec_status.text().startswith("cannot record:")
+        assert f"{tmp_path / 'a-file'} is a file, not a folder" in w.rec_status.text()
         assert "cannot record:" in w.events.toPlainText()
         qtbot.waitUntil(lambda: w.status.text().startswith("acquiring"), timeout=15000)
         assert w.acq.running and w.acq.recording is None
