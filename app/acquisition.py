@@ -59,8 +59,6 @@ from devices.engine import QueuedSubscriber
 from devices.rigconfig import Rig, load_rig
 
 Post = Callable[..., None]
-#: the near pipeline, as :class:`devices.pipeline_process.PipelineProcess` names it
-NEAR_FACTORY = "devices.pipeline:NearPipeline"
 
 
 def far_sample(res: dict, truth: Callable | None) -> dict | None:
@@ -279,7 +277,7 @@ class Acquisition:
             self.rig.start()
             self._opened = True
             if self.near_process:
-                from devices.pipeline import area_cameras
+                from devices.pipeline import NEAR_FACTORY, area_cameras
                 if area_cameras(self.rig) and self.rig.area_camera_model() is not None:
                     # the near pipeline's process, started now and waiting: Start only
                     # builds its pipeline (devices/pipeline_process.py, "Start-up")
@@ -500,7 +498,14 @@ class Acquisition:
         return fp
 
     def _near_pipeline(self, eng):
-        from devices.pipeline import NEAR_UNITS, NearPipeline, area_cameras, near_solved, near_truth
+        from devices.pipeline import (
+            NEAR_FACTORY,
+            NEAR_UNITS,
+            NearPipeline,
+            area_cameras,
+            near_solved,
+            near_truth,
+        )
 
         cams = area_cameras(self.rig)
         model = self.rig.area_camera_model()

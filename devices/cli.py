@@ -103,7 +103,7 @@ def _near_pipeline(rig, eng, rec, errors: list, tilt_names: list):
     """Pose from the area camera when its model is known: ``results/near_pose``; truth
     (simulated rig) in ``reference/near_pose``; the tilt sensor's pitch and roll in
     ``reference/near_pose_tilt`` (the paper's §5.2 comparison)."""
-    from devices.pipeline import NEAR_UNITS, area_cameras, near_solved, near_truth
+    from devices.pipeline import NEAR_FACTORY, NEAR_UNITS, area_cameras, near_solved, near_truth
     from devices.pipeline_process import PipelineProcess
 
     cams = area_cameras(rig)
@@ -128,7 +128,7 @@ def _near_pipeline(rig, eng, rec, errors: list, tilt_names: list):
 
     # in a process of its own, as in the GUI's worker (devices/pipeline_process.py), fed
     # the camera's batches only (routed here, on the dispatch thread)
-    npl = PipelineProcess("devices.pipeline:NearPipeline", (model, rig.near_target()),
+    npl = PipelineProcess(NEAR_FACTORY, (model, rig.near_target()),
                           name="near", on_result=on_result)
 
     def near(frames) -> None:

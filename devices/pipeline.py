@@ -145,6 +145,11 @@ class FarPipeline:
             self.on_health(self.health())
 
 
+#: the near pipeline as :class:`devices.pipeline_process.PipelineProcess` names it (a
+#: process of its own: the GUI's worker and ``posemeter acquire``)
+NEAR_FACTORY = "devices.pipeline:NearPipeline"
+
+
 class NearPipeline:
     """Area-camera frames → LED centres (:func:`core.near.blobs.detect_frame`), ring
     identification (:func:`core.near.blobs.identify_ring`, tracking the previous frame) →
