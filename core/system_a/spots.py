@@ -163,14 +163,14 @@ class SpotTracker:
         step = max(int(step), 1)
         if img.ndim != 2:
             raise ValueError(f"a frame must be 2-D (H, W), got shape {img.shape}")
-        undo = (self.noise, self.marks, self._mark_resp, self.full_searches, self.corrected)
-        if self.noise is None:
-            self.noise = estimate_noise(img)
         if self.wall is not None and self.wall.shape != img.shape:
-            if self.wall.frames:
+            if self.wall.frames:            # refused before anything is taken from it
                 raise ValueError(f"a frame of shape {img.shape}; this tracker's wall was "
                                  f"learned from frames of {self.wall.shape}")
             self.wall = None                # built for a size the camera does not send
+        undo = (self.noise, self.marks, self._mark_resp, self.full_searches, self.corrected)
+        if self.noise is None:
+            self.noise = estimate_noise(img)
         if self.wall is None and self.params.static_wall:
             self.wall = StaticWall(img.shape)
         P = self.params

@@ -42,8 +42,6 @@ class StaticWall:
         # the first frame.
         self.sum = np.empty((H, W), np.float32)
         self.count = np.empty((H, W), np.uint16)
-        self.sum.fill(0)
-        self.count.fill(0)
         self._B = np.empty((H, W), np.float32)
         self._F = np.empty((H, W), np.float32)
         self._light = np.empty((H, W), np.float32)
@@ -51,15 +49,15 @@ class StaticWall:
         self._bad = np.empty((H, W), bool)
         self._okf = np.empty((H, W), np.float32)
         self._cnt1 = np.empty((H, W), np.uint16)
-        for a in (self._B, self._F, self._light, self._ok, self._bad, self._okf, self._cnt1):
+        for a in (self.sum, self.count, self._B, self._F, self._light, self._ok, self._bad,
+                  self._okf, self._cnt1):
             a.fill(0)
         self.n_learn, self.n_min, self.smooth_px = n_learn, n_min, smooth_px
         self.frames = 0
         self.boxes: list[tuple[int, int, int, int]] = []     # (v0, v1, u0, u1) still learning
         self._squares: list[tuple[int, int, int, int]] = []  # (v0, v1, u0, u1) left out so far
-        self._built = False                  # the model arrays hold a model
         self._dirty = True
-        self._model_frames = 0               # whole frames in the model (see learn)
+        self._model_frames = 0               # whole frames in the model (0: no model yet)
 
     # ------------------------------------------------------------------ learning
     def learn(self, img, spots_uv, radius: float) -> None:
@@ -86,8 +84,7 @@ class StaticWall:
             # (frames n_min … n_learn cost 12–18 ms each instead of 2: the tracker's start-up
             # backlog at 100 fps, issue 13); meanwhile a window is corrected with the model of
             # at least 2/3 of the frames
-            if (not self._built or self.frames >= 1.5 * self._model_frames
-                    or self.frames == self.n_learn):
+            if self.frames >= 1.5 * self._model_frames or self.frames == self.n_learn:
                 self._dirty = True
             if self.frames == self.n_learn:
                 self._find_boxes()
@@ -144,12 +141,11 @@ class StaticWall:
         np.divide(B, self._light, out=F, dtype=np.float32)
         np.copyto(F, 1, where=bad)
         self._model_frames = self.frames
-        self._built = True
         self._dirty = False
 
     def _refresh(self, box) -> None:
         """Update the model inside ``box`` only (the light is smooth: kept)."""
-        if self._dirty or not self._built:
+        if self._dirty or not self._model_frames:
             return
         v0, v1, u0, u1 = box
         cnt = self.count[v0:v1, u0:u1]
