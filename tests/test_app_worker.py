@@ -79,6 +79,16 @@ def test_worker_starts_streams_and_stops_on_close(qtbot):
     assert w.dashboard.samples == n
 
 
+def _no_worker_spawns(monkeypatch) -> None:
+    """A worker process cannot be started from now on (as on a machine that forbids it)."""
+    from app import worker as worker_mod
+
+    def fail(*a, **k):
+        raise OSError("cannot start processes here")
+
+    monkeypatch.setattr(worker_mod._Proc, "spawn", classmethod(lambda cls, *a: fail()))
+
+
 def _blocks_of(pid: int) -> list[str]:
     from devices.shmring import owner_of
     return [n for n in os.listdir("/dev/shm") if owner_of(n) == pid]
@@ -184,10 +194,7 @@ def test_no_worker_means_the_acquisition_in_the_gui_process(qtbot, monkeypatch):
     from app import worker as worker_mod
     from app.acquisition import Acquisition
 
-    def fail(*a, **k):
-        raise OSError("cannot start processes here")
-
-    monkeypatch.setattr(worker_mod._Proc, "spawn", classmethod(lambda cls, *a: fail()))
+    _no_worker_spawns(monkeypatch)
     monkeypatch.setattr(worker_mod, "READY_TIMEOUT_S", 5.0)
     w = MainWindow(worker=True)
     qtbot.addWidget(w)
@@ -259,8 +266,7 @@ def test_calls_not_waited_for_are_answered_in_order_or_failed_when_the_worker_di
             time.sleep(0.05)
         assert len(done) == 1 and isinstance(done[0], WorkerError) and not acq.running
         # and the dead worker's shared memory (its camera rings) is removed all the same
-        from devices.shmring import _blocks, owner_of
-        assert not [n for n in _blocks() if owner_of(n) == acq.pid]
+        assert not _blocks_of(acq.pid)
         with pytest.raises(WorkerError):
             acq.call_async("stats")
     finally:
@@ -268,17 +274,12 @@ def test_calls_not_waited_for_are_answered_in_order_or_failed_when_the_worker_di
 
 
 def test_a_start_whose_worker_cannot_be_started_is_said_in_the_window(qtbot, monkeypatch):
-    from app import worker as worker_mod
     w = MainWindow(worker=True)
     qtbot.addWidget(w)
     try:
         os.kill(w.acq.pid, signal.SIGKILL)
         qtbot.waitUntil(lambda: w.worker_fault is not None, timeout=10000)
-
-        def fail(*a, **k):
-            raise OSError("cannot start processes here")
-
-        monkeypatch.setattr(worker_mod._Proc, "spawn", classmethod(lambda cls, *a: fail()))
+        _no_worker_spawns(monkeypatch)
         w.start()                                  # raises nothing: the window says it
         assert w.status.text().startswith("cannot start:") and "processes" in w.status.text()
         assert w.act_start.isEnabled() and not w.act_stop.isEnabled()
